@@ -1,0 +1,170 @@
+"""The ring distance barrier: the diffeomorphic (arctanh) transformed constraint (Eqs. 13-21, 27-28).
+
+Ring pair k joins vehicles k and k+1 (mod N) (section 3).  With Δp = p_k - p_{k+1}, d = |Δp|, u = Δp/d:
+
+    e = d - d_f(t),  η = e/ē,  ξ = arctanh(η)                                            (13, 16, 17)
+    ξ' = dξ/de = 1/(ē (1 - η²)),   ξ'' = 2η/(ē² (1 - η²)²)
+    ξ̇ = ξ' ė,  ė = u·Δṗ - ḋ_f                                                            (27)
+    ξ̈ = ξ' ë + ξ'' ė²,   ë = u·Δp̈ + (|Δṗ|² - (u·Δṗ)²)/d - d̈_f                            (28)
+
+so with q̈ = Γ + χμ (Eq. 25): h1 = ξ'(u·ΔΓ_p + κ - d̈_f) + ξ'' ė² (κ = the curvature term) and h2 = D G,
+D = diag(ξ'), G the ring's rigidity matrix (row k: +uᵀ at vehicle k, -uᵀ at k+1, zero on ψ).
+
+μ* of Eq. 30 is then computed without a pseudo-inverse: h2⁺ = Gᵀ (G Gᵀ)⁻¹ D⁻¹ and I - h2⁺h2 = I - Gᵀ(GGᵀ)⁻¹G,
+so μ* = ν + Gᵀ λ with (G Gᵀ) λ = w/ξ' - G ν,  w = -h1 - K_d ξ̇ - K_p ξ.  G Gᵀ is cyclic tridiagonal (diagonal
+2, off-diagonals -u_k·u_{k+1}) and is solved in O(N); it is singular only when every ring edge is parallel.
+
+Where |η| would reach 1 (only possible when a plant does not follow the model, e.g. contact physics)
+arctanh is undefined; the barrier is then evaluated at the clamped η = ±η_max and the clamp is reported,
+so the result stays finite and the constraint keeps pushing back at its strongest.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def ring_barrier(c: np.ndarray, cd: np.ndarray, df: float, dfd: float, ebar: float, eta_max: float,
+                 d: np.ndarray, u: np.ndarray, ddot: np.ndarray, kappa: np.ndarray, xi: np.ndarray,
+                 xid: np.ndarray, dxi: np.ndarray, ddxi: np.ndarray, edot: np.ndarray) -> int:
+    """Per ring pair: distance, unit vector, ḋ, curvature term, ξ, ξ̇, ξ', ξ'', ė.  Returns how many pairs
+    had |η| ≥ η_max (and were clamped)."""
+    n = c.shape[0]
+    clamped = 0
+    for k in range(n):
+        j = k + 1 if k + 1 < n else 0
+        dx = c[k, 0] - c[j, 0]
+        dy = c[k, 1] - c[j, 1]
+        vx = cd[k, 0] - cd[j, 0]
+        vy = cd[k, 1] - cd[j, 1]
+        dk = math.sqrt(dx * dx + dy * dy)
+        ux = dx / dk
+        uy = dy / dk
+        dd = ux * vx + uy * vy
+        d[k] = dk
+        u[k, 0] = ux
+        u[k, 1] = uy
+        ddot[k] = dd
+        kappa[k] = (vx * vx + vy * vy - dd * dd) / dk
+        eta = (dk - df) / ebar
+        if eta >= eta_max:
+            eta = eta_max
+            clamped += 1
+        elif eta <= -eta_max:
+            eta = -eta_max
+            clamped += 1
+        om = 1.0 - eta * eta
+        xi[k] = math.atanh(eta)
+        dxi[k] = 1.0 / (ebar * om)
+        ddxi[k] = 2.0 * eta / (ebar * ebar * om * om)
+        edot[k] = dd - dfd
+        xid[k] = dxi[k] * edot[k]
+    return clamped
+
+
+@njit(cache=True)
+def cyclic_solve(diag: np.ndarray, off: np.ndarray, rhs: np.ndarray, x: np.ndarray, work: np.ndarray):
+    """Solve the symmetric cyclic tridiagonal system A x = rhs (N ≥ 3) in O(N) (Sherman-Morrison).
+
+    A[k, k] = diag[k], A[k, k+1] = A[k+1, k] = off[k] for k < N-1, A[N-1, 0] = A[0, N-1] = off[N-1].
+    ``work`` has shape (4, N).
+    """
+    n = diag.shape[0]
+    alpha = off[n - 1]
+    gamma = -diag[0]
+    bb = work[0]
+    z = work[1]
+    cp = work[2]
+    uvec = work[3]
+    for k in range(n):
+        bb[k] = diag[k]
+        uvec[k] = 0.0
+    bb[0] = diag[0] - gamma
+    bb[n - 1] = diag[n - 1] - alpha * alpha / gamma
+    uvec[0] = gamma
+    uvec[n - 1] = alpha
+    # Thomas algorithm on the modified tridiagonal matrix, for rhs and uvec together
+    beta = bb[0]
+    x[0] = rhs[0] / beta
+    z[0] = uvec[0] / beta
+    for k in range(1, n):
+        cp[k] = off[k - 1] / beta
+        beta = bb[k] - off[k - 1] * cp[k]
+        x[k] = (rhs[k] - off[k - 1] * x[k - 1]) / beta
+        z[k] = (uvec[k] - off[k - 1] * z[k - 1]) / beta
+    for k in range(n - 2, -1, -1):
+        x[k] -= cp[k + 1] * x[k + 1]
+        z[k] -= cp[k + 1] * z[k + 1]
+    fact = (x[0] + alpha * x[n - 1] / gamma) / (1.0 + z[0] + alpha * z[n - 1] / gamma)
+    for k in range(n):
+        x[k] -= fact * z[k]
+
+
+@njit(cache=True)
+def transformed_constraint_input(u: np.ndarray, kappa: np.ndarray, xi: np.ndarray, xid: np.ndarray,
+                                 dxi: np.ndarray, ddxi: np.ndarray, edot: np.ndarray, dfdd: float,
+                                 gamma_p: np.ndarray, nu: np.ndarray, Kp: float, Kd: float,
+                                 mu: np.ndarray, h1: np.ndarray, work: np.ndarray):
+    """μ* of Eq. 30 (planar part; its ψ part is irrelevant since χ removes it) and h1 of Eq. 28.
+
+    gamma_p: planar part of Γ (N, 2); nu: the null-space input ν of Eq. 31 (N, 2); mu: out (N, 2).
+    ``work`` has shape (8, N).
+    """
+    n = u.shape[0]
+    diag = work[4]
+    off = work[5]
+    rhs = work[6]
+    lam = work[7]
+    for k in range(n):
+        j = k + 1 if k + 1 < n else 0
+        ux = u[k, 0]
+        uy = u[k, 1]
+        h1[k] = dxi[k] * (ux * (gamma_p[k, 0] - gamma_p[j, 0]) + uy * (gamma_p[k, 1] - gamma_p[j, 1])
+                          + kappa[k] - dfdd) + ddxi[k] * edot[k] * edot[k]
+        w = -h1[k] - Kd * xid[k] - Kp * xi[k]
+        g_nu = ux * (nu[k, 0] - nu[j, 0]) + uy * (nu[k, 1] - nu[j, 1])
+        rhs[k] = w / dxi[k] - g_nu
+        diag[k] = 2.0
+        off[k] = -(ux * u[j, 0] + uy * u[j, 1])
+    cyclic_solve(diag, off, rhs, lam, work[:4])
+    for i in range(n):
+        mu[i, 0] = nu[i, 0]
+        mu[i, 1] = nu[i, 1]
+    for k in range(n):
+        j = k + 1 if k + 1 < n else 0
+        mu[k, 0] += lam[k] * u[k, 0]
+        mu[k, 1] += lam[k] * u[k, 1]
+        mu[j, 0] -= lam[k] * u[k, 0]
+        mu[j, 1] -= lam[k] * u[k, 1]
+
+
+def xi_of_q(q: np.ndarray, df: float, ebar: float) -> np.ndarray:
+    """ξ(q, t) for all ring pairs (Eq. 17), plain numpy: for tests and diagnostics."""
+    p = np.asarray(q)[:, :2]
+    d = np.linalg.norm(p - np.roll(p, -1, axis=0), axis=1)
+    return np.arctanh((d - df) / ebar)
+
+
+def error_from_xi(xi: np.ndarray, ebar: float) -> np.ndarray:
+    """The inverse map, Eq. 20 with symmetric bounds: e = ē tanh(ξ)."""
+    return ebar * np.tanh(xi)
+
+
+def dxi_dq(q: np.ndarray, df: float, ebar: float) -> np.ndarray:
+    """∂ξ/∂q, shape (N, 3N), dense (for tests): row k = ξ'_k [uᵀ at vehicle k, -uᵀ at k+1, 0 on ψ]."""
+    p = np.asarray(q)[:, :2]
+    n = p.shape[0]
+    out = np.zeros((n, 3 * n))
+    for k in range(n):
+        j = (k + 1) % n
+        dp = p[k] - p[j]
+        d = np.linalg.norm(dp)
+        eta = (d - df) / ebar
+        s = 1.0 / (ebar * (1.0 - eta * eta))
+        out[k, 3 * k:3 * k + 2] += s * dp / d
+        out[k, 3 * j:3 * j + 2] -= s * dp / d
+    return out

@@ -1,0 +1,131 @@
+"""The paper's reduced dynamics of one ICV (Eqs. 23, 65-68), nominal and perturbed (Eq. 69, Table 2).
+
+    M_i(q) q̈_i + C_i q̇_i = τ_i (+ Ω_i),      τ_i = T_i u_i
+
+Variants of M (PAPER-NOTES): ``paper`` is Eq. 65 as printed (M13 = mℓ sin ψ, M23 = +mℓ cos ψ); ``rigid``
+corrects the sign of M23 = M32 = -mℓ cos ψ, which makes M the exact mass matrix of a rigid body whose
+centre of mass sits ℓ behind the reference point.  C q̇ (Eqs. 66-67) is the same in both.
+
+Every function is per vehicle and closed form (3x3 blocks): M is inverted through its Schur complement
+D = I - mℓ² (> 0 whenever I > mℓ², which the scenario loader checks).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+VARIANTS = {"paper": 1.0, "rigid": -1.0}  # the sign of M23 = M32 relative to +mℓ cos ψ
+
+
+@njit(cache=True, inline="always")
+def _coupling(m: float, ell: float, psi: float, sign23: float):
+    """(M13, M23): the heading-translation coupling of Eq. 65."""
+    return m * ell * math.sin(psi), sign23 * m * ell * math.cos(psi)
+
+
+@njit(cache=True)
+def inertia_matrix(m: float, inertia: float, ell: float, psi: float, sign23: float) -> np.ndarray:
+    """M_i(q) of Eq. 65 (sign23 = +1, as printed) or its rigid-body correction (sign23 = -1)."""
+    w1, w2 = _coupling(m, ell, psi, sign23)
+    out = np.empty((3, 3))
+    out[0, 0] = m
+    out[0, 1] = 0.0
+    out[0, 2] = w1
+    out[1, 0] = 0.0
+    out[1, 1] = m
+    out[1, 2] = w2
+    out[2, 0] = w1
+    out[2, 1] = w2
+    out[2, 2] = inertia
+    return out
+
+
+@njit(cache=True, inline="always")
+def velocity_terms(m: float, ell: float, psi: float, xd: float, yd: float, psid: float):
+    """C_i q̇_i of Eqs. 66-67, with Y = m (ẋ cos ψ + ẏ sin ψ) ψ̇."""
+    c = math.cos(psi)
+    s = math.sin(psi)
+    Y = m * (xd * c + yd * s) * psid
+    k = m * ell * psid * psid
+    return k * c - s * Y, k * s + c * Y, -ell * Y
+
+
+@njit(cache=True, inline="always")
+def mass_solve(m: float, inertia: float, ell: float, psi: float, sign23: float,
+               r1: float, r2: float, r3: float):
+    """M_i⁻¹ r in closed form (Schur complement D = I - mℓ²)."""
+    w1, w2 = _coupling(m, ell, psi, sign23)
+    D = inertia - (w1 * w1 + w2 * w2) / m
+    a3 = (r3 - (w1 * r1 + w2 * r2) / m) / D
+    return (r1 - w1 * a3) / m, (r2 - w2 * a3) / m, a3
+
+
+@njit(cache=True, inline="always")
+def mass_multiply(m: float, inertia: float, ell: float, psi: float, sign23: float,
+                  a1: float, a2: float, a3: float):
+    """M_i a."""
+    w1, w2 = _coupling(m, ell, psi, sign23)
+    return m * a1 + w1 * a3, m * a2 + w2 * a3, w1 * a1 + w2 * a2 + inertia * a3
+
+
+@njit(cache=True, inline="always")
+def inv_mass_33(m: float, inertia: float, ell: float) -> float:
+    """(M_i⁻¹)_33 = 1 / (I - mℓ²): independent of ψ and of the variant."""
+    return 1.0 / (inertia - m * ell * ell)
+
+
+@njit(cache=True)
+def input_matrix(r: float, lw: float, psi: float) -> np.ndarray:
+    """T_i of Eq. 68: τ_i = T_i [u^L, u^R]."""
+    c = math.cos(psi) / r
+    s = math.sin(psi) / r
+    out = np.empty((3, 2))
+    out[0, 0] = c
+    out[0, 1] = c
+    out[1, 0] = s
+    out[1, 1] = s
+    out[2, 0] = lw / r
+    out[2, 1] = -lw / r
+    return out
+
+
+@njit(cache=True, inline="always")
+def wheel_torques(r: float, lw: float, psi: float, t1: float, t2: float, t3: float):
+    """u = T⁺ τ (Eq. 68's pseudo-inverse) in closed form: keeps the forward force F = h·τ_xy and the yaw
+    moment τ_ψ exactly and drops the lateral force, u^L,R = (r/2)(F ± τ_ψ/ℓ^w)."""
+    F = np.cos(psi) * t1 + np.sin(psi) * t2  # np.*: compiles for scalars and for arrays
+    return 0.5 * r * (F + t3 / lw), 0.5 * r * (F - t3 / lw)
+
+
+@njit(cache=True, inline="always")
+def variation_factors(t: float, mass_variation: float, inertia_variation: float, frequency: float):
+    """Eq. 69: m(t)/m̄ and I(t)/Ī."""
+    s = math.sin(frequency * t)
+    return 1.0 + mass_variation * s, 1.0 + inertia_variation * s
+
+
+@njit(cache=True)
+def disturbance(t: float, frequency: float, amplitude: np.ndarray, is_cos: np.ndarray, out: np.ndarray):
+    """Table 2: Ω_i(t) = amplitude_ic · (sin|cos)(frequency t), world-frame [Ωx, Ωy, Ωψ]; out (N, 3)."""
+    s = math.sin(frequency * t)
+    c = math.cos(frequency * t)
+    for i in range(amplitude.shape[0]):
+        for k in range(3):
+            out[i, k] = amplitude[i, k] * (c if is_cos[i, k] else s)
+
+
+@njit(cache=True)
+def reduced_accelerations(q: np.ndarray, qd: np.ndarray, tau: np.ndarray, m: float, inertia: float,
+                          ell: float, sign23: float, extra: np.ndarray, out: np.ndarray):
+    """q̈ = M⁻¹(τ + Ω - C q̇) for every vehicle (Eq. 23); ``extra`` is Ω (N, 3) (zeros for none)."""
+    for i in range(q.shape[0]):
+        n1, n2, n3 = velocity_terms(m, ell, q[i, 2], qd[i, 0], qd[i, 1], qd[i, 2])
+        a1, a2, a3 = mass_solve(m, inertia, ell, q[i, 2], sign23,
+                                tau[i, 0] + extra[i, 0] - n1, tau[i, 1] + extra[i, 1] - n2,
+                                tau[i, 2] + extra[i, 2] - n3)
+        out[i, 0] = a1
+        out[i, 1] = a2
+        out[i, 2] = a3

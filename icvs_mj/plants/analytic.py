@@ -1,0 +1,158 @@
+"""The analytic plant: the perturbed reduced model (Eqs. 23, 65-69, Table 2) integrated with scipy.
+
+The state is y = [q (N×3), q̇ (N×3), α (N), W^β (N), W^d (N)] (α stays constant for LQR and nominal
+control; W^β_i = ∫|β_i| dt of Eq. 72 and W^d_k = ∫|d_k - d_f| dt of Eq. 73 are quadratures integrated by the
+solver itself, so the metrics do not depend on the output sampling); the
+right-hand side evaluates the controller on the nominal model and the plant on the perturbed one,
+M(q, t) q̈ + C(q, q̇, t) q̇ = τ + Ω(t), with m(t), I(t) of Eq. 69 and Ω of Table 2.  The integrator is a
+stiff scipy method (default BDF, the closest to the paper's ode15s) with the scenario's tolerances.
+
+The run stops, with an event, when a ring distance reaches the barrier's bound (the arctanh argument
+reaches ±1), when the solver fails, or when the state stops being finite.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from numba import njit
+from scipy.integrate import solve_ivp
+
+from ..constraint_following import _SPA, _SPF, _SPR, _SPV, Controller, control_kernel
+from ..spacing import reference_distance
+from ..model import disturbance, reduced_accelerations, variation_factors
+from ..result import Event, RunResult
+from ..scenario import Scenario
+from .base import CommandLog, Progress, assemble, base_meta, collision_events, samples
+
+
+@njit(cache=True)
+def _rhs_kernel(t, y, n, prm, kinds, obstacles, ref_xs, ref_dxs, ref_c, ref_dc, plant, dist_amp, dist_cos,
+                work, cmd3, cmd1, fbuf, dy):
+    """dy/dt of the closed loop.  plant = [m̄, Ī, ℓ, sign23, mass_var, inertia_var, var_freq, dist_freq]."""
+    q = y[:3 * n].reshape((n, 3))
+    qd = y[3 * n:6 * n].reshape((n, 3))
+    alpha = y[6 * n:7 * n]
+    control_kernel(t, q, qd, alpha, prm, kinds, obstacles, ref_xs, ref_dxs, ref_c, ref_dc, cmd3[0], cmd3[1],
+                   cmd3[2], cmd3[3], cmd3[4], cmd1[0], cmd1[1], cmd1[2], fbuf, cmd1[3], cmd1[4], work)
+    km, ki = variation_factors(t, plant[4], plant[5], plant[6])
+    omega = cmd3[5]
+    disturbance(t, plant[7], dist_amp, dist_cos, omega)
+    qdd = dy[3 * n:6 * n].reshape((n, 3))
+    reduced_accelerations(q, qd, cmd3[0], plant[0] * km, plant[1] * ki, plant[2], plant[3], omega, qdd)
+    dy[:3 * n] = y[3 * n:6 * n]
+    dy[6 * n:7 * n] = cmd1[0]
+    df = reference_distance(t, kinds[1], prm[_SPV], prm[_SPA], prm[_SPF], prm[_SPR])[0]
+    for i in range(n):
+        dy[7 * n + i] = abs(cmd1[1, i])
+        dy[8 * n + i] = abs(cmd1[4, i] - df)
+
+
+class AnalyticPlant:
+    """Integrates the closed loop of the paper's reduced model with ``scipy.integrate.solve_ivp``."""
+
+    name = "analytic"
+
+    def __init__(self, scenario: Scenario):
+        self.scenario = scenario
+        n = scenario.n_vehicles
+        v, unc = scenario.vehicle, scenario.uncertainty
+        from ..model import VARIANTS
+
+        self.plant = np.array([v.mass, v.inertia, v.com_offset, VARIANTS[scenario.model.variant],
+                               unc.mass_variation, unc.inertia_variation, unc.variation_frequency,
+                               unc.disturbance_frequency])
+        if unc.amplitude:
+            self.dist_amp = np.array(unc.amplitude, dtype=float)
+            self.dist_cos = np.array([[k == "cos" for k in row] for row in unc.kind], dtype=np.bool_)
+        else:
+            self.dist_amp = np.zeros((n, 3))
+            self.dist_cos = np.zeros((n, 3), dtype=np.bool_)
+        self.nfev = 0
+
+    def rhs_function(self, controller: Controller):
+        """The closed-loop right-hand side f(t, y) for solve_ivp (allocates only the returned dy)."""
+        n = self.scenario.n_vehicles
+        work = np.zeros_like(controller._work)
+        cmd3 = np.zeros((6, n, 3))
+        cmd1 = np.zeros((5, n))
+        fbuf = np.zeros((n, 2))
+        r = controller.reference
+        args = (n, controller.params, controller.kinds, controller.obstacles, r.xs, r.dxs, r.coeffs, r.dcoeffs,
+                self.plant, self.dist_amp, self.dist_cos, work, cmd3, cmd1, fbuf)
+
+        def rhs(t, y):
+            self.nfev += 1
+            y = np.ascontiguousarray(y)  # the solver's finite-difference Jacobian passes column views
+            dy = np.empty_like(y)
+            _rhs_kernel(t, y, *args, dy)
+            return dy
+
+        return rhs
+
+    def initial_state(self, controller: Controller) -> np.ndarray:
+        s = self.scenario
+        n = s.n_vehicles
+        return np.concatenate([s.q0().ravel(), s.qd0().ravel(), controller.alpha0(), np.zeros(2 * n)])
+
+    def run(self, controller: Controller, *, progress: Progress | None = None) -> RunResult:
+        s = self.scenario
+        sim = s.simulation
+        n = s.n_vehicles
+        rhs = self.rhs_function(controller)
+        ebar = s.spacing.error_bound
+        events: list[Event] = []
+
+        def barrier_margin(t, y):  # > 0 while every ring distance is inside the barrier's bounds
+            p = y[:3 * n].reshape(n, 3)[:, :2]
+            d = np.linalg.norm(p - np.roll(p, -1, axis=0), axis=1)
+            return ebar - np.max(np.abs(d - controller.reference_distance(t)[0])) - 1e-9 * ebar
+
+        barrier_margin.terminal = True
+        barrier_margin.direction = -1
+
+        t_eval = samples(sim.horizon, sim.output_dt)
+        self.nfev = 0
+        start = time.perf_counter()
+        with np.errstate(all="ignore"):
+            sol = solve_ivp(rhs, (0.0, sim.horizon), self.initial_state(controller), method=sim.solver,
+                            t_eval=t_eval, rtol=sim.rtol, atol=sim.atol, max_step=sim.max_step,
+                            events=barrier_margin)
+        wall = time.perf_counter() - start
+        t, y = sol.t, sol.y.T
+        if sol.status == 1 and sol.t_events[0].size:
+            te = float(sol.t_events[0][0])
+            ye = sol.y_events[0][0]
+            p = ye[:3 * n].reshape(n, 3)[:, :2]
+            d = np.linalg.norm(p - np.roll(p, -1, axis=0), axis=1)
+            k = int(np.argmax(np.abs(d - controller.reference_distance(te)[0])))
+            events.append(Event(te, "barrier", f"ring pair ({k}, {(k + 1) % n}) reached the barrier bound "
+                                f"(d = {d[k]:.4f} m, |d - d_f| = ē = {ebar} m): the arctanh argument hit ±1",
+                                pair=(k, (k + 1) % n), value=float(d[k])))
+        elif sol.status < 0:
+            events.append(Event(float(t[-1]) if t.size else 0.0, "solver", f"{sim.solver} failed: {sol.message}"))
+        finite = np.all(np.isfinite(y), axis=1)
+        if not finite.all():
+            k = int(np.argmin(finite))
+            events.append(Event(float(t[k]), "nonfinite", "the state became non-finite"))
+            t, y = t[:k], y[:k]
+        if progress:
+            progress(1.0)
+        q = y[:, :3 * n].reshape(-1, n, 3)
+        qd = y[:, 3 * n:6 * n].reshape(-1, n, 3)
+        alpha = y[:, 6 * n:7 * n]
+        integrals = {"W_beta_cum": y[:, 7 * n:8 * n], "W_d_cum": y[:, 8 * n:9 * n]}
+        log = CommandLog(len(t), n)
+        cmd = controller.new_command()
+        for k in range(len(t)):
+            controller.compute_into(float(t[k]), q[k], qd[k], alpha[k], cmd)
+            log.store(k, cmd)
+        arrays = assemble(s, controller, t, q, qd, alpha, log.truncate(len(t)), extra=integrals)
+        events += collision_events(s, t, q)
+        completed = sol.status == 0 and len(t) > 0 and abs(t[-1] - sim.horizon) < 1e-9 * max(1.0, sim.horizon)
+        meta = base_meta(s, self.name, controller)
+        meta.update(completed=bool(completed), solver=sim.solver, nfev=int(self.nfev),
+                    njev=int(sol.njev), nlu=int(sol.nlu), integration_wall_time_s=wall,
+                    t_end=float(t[-1]) if len(t) else 0.0)
+        return RunResult(arrays, meta, sorted(events, key=lambda e: e.time))

@@ -1,0 +1,115 @@
+"""The plant contract shared by the analytic and the MuJoCo plant, and what they have in common.
+
+A plant is built from a scenario and runs the *same* :class:`~icvs_mj.constraint_following.Controller`
+object to the horizon (or until it has to stop), returning a :class:`~icvs_mj.result.RunResult`.
+Plants are picked by name from :data:`PLANTS`, which rejects unknown names.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Protocol
+
+import numpy as np
+
+from ..constraint_following import Command, Controller
+from ..model import wheel_torques
+from ..result import Event, RunResult
+from ..scenario import Scenario
+
+#: progress callback: fraction of the horizon simulated, in [0, 1]
+Progress = Callable[[float], None]
+
+
+class Plant(Protocol):
+    name: str
+
+    def run(self, controller: Controller, *, progress: Progress | None = None) -> RunResult: ...
+
+
+def samples(horizon: float, dt: float) -> np.ndarray:
+    """The output grid 0, dt, 2dt, ..., horizon (the horizon always included)."""
+    n = int(math.floor(horizon / dt + 1e-9))
+    t = np.arange(n + 1) * dt
+    if horizon - t[-1] > 1e-9 * max(1.0, horizon):
+        t = np.append(t, horizon)
+    return t
+
+
+class CommandLog:
+    """Preallocated arrays for the controller's outputs at K samples (shared by both plants)."""
+
+    FIELDS3 = ("tau", "tau_g1", "tau_g2", "tau_s", "tau_r")
+    FIELDS1 = ("alpha_dot", "beta", "psi_a", "xi", "d_adj")
+
+    def __init__(self, k: int, n: int):
+        self.arrays = {f: np.zeros((k, n, 3)) for f in self.FIELDS3}
+        self.arrays.update({f: np.zeros((k, n)) for f in self.FIELDS1})
+        self.arrays["f"] = np.zeros((k, n, 2))
+
+    def store(self, k: int, cmd: Command) -> None:
+        for name, arr in self.arrays.items():
+            arr[k] = getattr(cmd, name)
+
+    def truncate(self, k: int) -> dict[str, np.ndarray]:
+        return {name: arr[:k] for name, arr in self.arrays.items()}
+
+
+def assemble(scenario: Scenario, controller: Controller, t: np.ndarray, q: np.ndarray, qd: np.ndarray,
+             alpha: np.ndarray, commands: dict[str, np.ndarray], u: np.ndarray | None = None,
+             extra: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+    """The result arrays of :mod:`icvs_mj.result` from the sampled states and commands."""
+    arrays = {"t": t, "q": q, "qd": qd, "alpha": alpha}
+    arrays.update({k: v for k, v in commands.items() if k != "alpha_dot"})
+    if u is None:  # u = T⁺ τ (Eq. 68)
+        v = scenario.vehicle
+        tau = commands["tau"]
+        uL, uR = wheel_torques(v.wheel_radius, v.half_track, q[..., 2], tau[..., 0], tau[..., 1], tau[..., 2])
+        u = np.stack([uL, uR], axis=-1)
+    arrays["u"] = u
+    arrays["d_f"] = np.array([controller.reference_distance(float(tk))[0] for tk in t])
+    obst = scenario.obstacle_centers()
+    arrays["d_obs"] = np.linalg.norm(q[:, :, None, :2] - obst[None, None, :, :], axis=-1)
+    arrays["p_a"] = controller.reference.sample(t)
+    if extra:
+        arrays.update(extra)
+    return arrays
+
+
+def collision_events(scenario: Scenario, t: np.ndarray, q: np.ndarray) -> list[Event]:
+    """The first contact of each vehicle pair (centres closer than 2R_v) and of each vehicle with each
+    obstacle (centre distance below R_o + R_v) on the sampled trajectory."""
+    rv = scenario.vehicle.envelope_radius
+    events: list[Event] = []
+    p = q[:, :, :2]
+    n = p.shape[1]
+    for i in range(n):
+        for j in range(i + 1, n):
+            dij = np.linalg.norm(p[:, i] - p[:, j], axis=-1)
+            hit = np.flatnonzero(dij <= 2 * rv)
+            if hit.size:
+                k = hit[0]
+                events.append(Event(float(t[k]), "collision", f"vehicles {i} and {j} touch (centre distance "
+                                    f"{dij[k]:.3f} m <= 2 R_v = {2 * rv:.3f} m)", pair=(i, j), value=dij[k]))
+    for k_o, ob in enumerate(scenario.obstacles):
+        lim = ob.radius + rv
+        dist = np.linalg.norm(p - np.asarray(ob.center)[None, None, :], axis=-1)
+        for i in range(n):
+            hit = np.flatnonzero(dist[:, i] <= lim)
+            if hit.size:
+                k = hit[0]
+                events.append(Event(float(t[k]), "collision", f"vehicle {i} touches obstacle {k_o} (centre "
+                                    f"distance {dist[k, i]:.3f} m <= R_o + R_v = {lim:.3f} m)", vehicle=i,
+                                    value=dist[k, i]))
+    return sorted(events, key=lambda e: e.time)
+
+
+def base_meta(scenario: Scenario, plant: str, controller: Controller) -> dict:
+    return {"scenario": scenario.name, "plant": plant, "controller": controller.name,
+            "model": scenario.model.variant, "n_vehicles": scenario.n_vehicles,
+            "horizon": scenario.simulation.horizon}
+
+
+__all__ = ["Plant", "Progress", "samples", "CommandLog", "assemble", "collision_events", "base_meta",
+           "RunResult", "Event"]

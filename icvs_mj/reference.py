@@ -1,0 +1,133 @@
+"""The reference curve and the moving attraction point p_a(t) (Eqs. 2, 63-64).
+
+The paper fits a quartic y_a(x) through the five points of Eq. 63 (Eq. 64 prints its rounded
+coefficients) and moves the attraction point along it "at a constant arc-length speed".  Here the
+polynomial is fitted with ``numpy.polyfit`` (degree = number of points - 1 by default, so it passes
+through every point), the arc-length parametrisation x(s) is tabulated once on a uniform s grid by
+integrating dx/ds = 1/sqrt(1 + y'(x)^2) with RK4, and p_a(t) is evaluated by cubic Hermite interpolation
+of that table (error ~ ds^4, far below the solver tolerances).  p_a starts at the first point and is held
+at the last one once the curve is covered.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, inline="always")
+def _polyval(c: np.ndarray, x: float) -> float:
+    acc = 0.0
+    for k in range(c.shape[0]):
+        acc = acc * x + c[k]
+    return acc
+
+
+@njit(cache=True)
+def attraction_point(t: float, speed: float, length: float, ds: float, xs: np.ndarray, dxs: np.ndarray,
+                     coeffs: np.ndarray, dcoeffs: np.ndarray):
+    """p_a(t) and ṗ_a(t) = speed · unit tangent (zero once the end is reached).  Returns (px, py, vx, vy)."""
+    s = speed * t
+    moving = 1.0
+    if s <= 0.0:
+        s = 0.0
+        moving = 1.0 if speed > 0.0 else 0.0
+    if s >= length:
+        s = length
+        moving = 0.0
+    n = xs.shape[0] - 1
+    k = int(s / ds)
+    if k >= n:
+        k = n - 1
+    h = s - k * ds
+    u = h / ds
+    # cubic Hermite basis on [s_k, s_k+1] with slopes dx/ds
+    h00 = (1.0 + 2.0 * u) * (1.0 - u) ** 2
+    h10 = u * (1.0 - u) ** 2
+    h01 = u * u * (3.0 - 2.0 * u)
+    h11 = u * u * (u - 1.0)
+    x = h00 * xs[k] + h10 * ds * dxs[k] + h01 * xs[k + 1] + h11 * ds * dxs[k + 1]
+    y = _polyval(coeffs, x)
+    yp = _polyval(dcoeffs, x)
+    inv = 1.0 / np.sqrt(1.0 + yp * yp)
+    v = speed * moving
+    return x, y, v * inv, v * yp * inv
+
+
+@dataclass(frozen=True)
+class ReferenceCurve:
+    """Polynomial reference curve y(x) through ``points`` with its arc-length table."""
+
+    coeffs: np.ndarray  # highest power first (numpy.polyfit order)
+    dcoeffs: np.ndarray
+    x0: float
+    x1: float
+    length: float
+    speed: float
+    ds: float
+    xs: np.ndarray
+    dxs: np.ndarray
+
+    @classmethod
+    def from_points(cls, points, *, degree: int | None = None, speed: float | None = None,
+                    traverse_time: float | None = None, n_table: int = 8192) -> ReferenceCurve:
+        pts = np.asarray(points, dtype=float)
+        deg = len(pts) - 1 if degree is None else degree
+        coeffs = np.polyfit(pts[:, 0], pts[:, 1], deg)
+        dcoeffs = np.polyder(coeffs) if deg > 0 else np.zeros(1)
+        x0, x1 = float(pts[0, 0]), float(pts[-1, 0])
+        length = arc_length(coeffs, x0, x1)
+        if speed is None:
+            speed = length / float(traverse_time)
+        ds = length / n_table
+
+        def dxds(x: float) -> float:
+            yp = np.polyval(dcoeffs, x)
+            return 1.0 / np.sqrt(1.0 + yp * yp)
+
+        xs = np.empty(n_table + 1)
+        xs[0] = x0
+        x = x0
+        for k in range(n_table):  # RK4 on dx/ds: one-off table build
+            k1 = dxds(x)
+            k2 = dxds(x + 0.5 * ds * k1)
+            k3 = dxds(x + 0.5 * ds * k2)
+            k4 = dxds(x + ds * k3)
+            x = x + ds * (k1 + 2 * k2 + 2 * k3 + k4) / 6.0
+            xs[k + 1] = x
+        dxs = np.array([dxds(v) for v in xs])
+        return cls(coeffs, np.asarray(dcoeffs, dtype=float), x0, x1, length, float(speed), ds, xs, dxs)
+
+    def y(self, x):
+        return np.polyval(self.coeffs, x)
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(p_a, ṗ_a) at time t."""
+        px, py, vx, vy = attraction_point(t, self.speed, self.length, self.ds, self.xs, self.dxs,
+                                          self.coeffs, self.dcoeffs)
+        return np.array([px, py]), np.array([vx, vy])
+
+    def sample(self, t: np.ndarray) -> np.ndarray:
+        """p_a at each time in ``t``, shape (K, 2)."""
+        return np.array([self(float(tk))[0] for tk in np.atleast_1d(t)])
+
+    def polyline(self, n: int = 400) -> np.ndarray:
+        x = np.linspace(self.x0, self.x1, n)
+        return np.c_[x, self.y(x)]
+
+    @property
+    def end_point(self) -> np.ndarray:
+        return np.array([self.x1, float(self.y(self.x1))])
+
+
+def arc_length(coeffs: np.ndarray, x0: float, x1: float, n_intervals: int = 2000) -> float:
+    """Arc length of y(x) on [x0, x1] by composite 5-point Gauss-Legendre quadrature."""
+    dcoeffs = np.polyder(coeffs)
+    g, w = np.polynomial.legendre.leggauss(5)
+    edges = np.linspace(x0, x1, n_intervals + 1)
+    a, b = edges[:-1, None], edges[1:, None]
+    x = 0.5 * (b - a) * g[None, :] + 0.5 * (a + b)
+    yp = np.polyval(dcoeffs, x)
+    return float(np.sum(0.5 * (b - a) * w[None, :] * np.sqrt(1.0 + yp * yp)))

@@ -1,0 +1,161 @@
+"""Run a scenario on a plant and write its outputs: the importable functions behind ``icvs-mj run``.
+
+An output folder holds ``result.npz``/``result.json`` (the arrays and events), ``metrics.json``,
+``scenario.json`` (the scenario exactly as run), ``run.rrd`` (Rerun recording) and PNG figures.  A folder
+that already holds results is never overwritten unless ``force`` is given; every file is written
+atomically (temporary name, then rename).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .constraint_following import Controller
+from .errors import OutputExistsError
+from .metrics import compute_metrics
+from .plants import get_plant
+from .result import RunResult, atomic_write_text
+from .scenario import Scenario
+
+MARKER_FILES = ("metrics.json", "result.npz", "result.json", "run.rrd")
+
+
+def versions() -> dict[str, str]:
+    """Versions of what produced a result (recorded in metrics.json)."""
+    import mujoco
+    import numpy
+    import scipy
+
+    from . import __version__
+
+    return {"icvs_mj": __version__, "mujoco": mujoco.__version__, "numpy": numpy.__version__,
+            "scipy": scipy.__version__, "python": platform.python_version()}
+
+
+def _json_safe(o: Any) -> Any:
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if isinstance(o, dict):
+        return {k: _json_safe(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_json_safe(v) for v in o]
+    return o
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Strict JSON (no NaN/Infinity: non-finite numbers become null), written atomically."""
+    atomic_write_text(path, json.dumps(_json_safe(data), indent=2, allow_nan=False, default=str))
+
+
+def prepare_output(folder: str | Path, force: bool) -> Path:
+    """Make ``folder`` ready for a run: refuse to clobber an earlier run's results unless ``force``."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise OutputExistsError(f"output path {folder} exists and is not a folder")
+    if folder.is_dir() and any((folder / m).exists() for m in MARKER_FILES) or (
+            folder.is_dir() and any(p.is_dir() and (p / "metrics.json").exists() for p in folder.iterdir())):
+        if not force:
+            raise OutputExistsError(f"output folder {folder} already holds results; pass --force to overwrite "
+                                    "them or choose another --out")
+        for p in folder.iterdir():
+            shutil.rmtree(p) if p.is_dir() else p.unlink()
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+@dataclass
+class RunOutput:
+    result: RunResult
+    metrics: dict[str, Any]
+    folder: Path | None
+
+
+def simulate(scenario: Scenario, plant: str = "analytic", controller: str | None = None) -> RunResult:
+    """Run ``scenario`` on ``plant`` with ``controller`` (default: the scenario's) and return the result."""
+    plant_cls = get_plant(plant)
+    ctrl = Controller(scenario, controller)
+    start = time.perf_counter()
+    result = plant_cls(scenario).run(ctrl)
+    result.meta["wall_time_s"] = time.perf_counter() - start
+    return result
+
+
+def run(scenario: Scenario, plant: str = "analytic", controller: str | None = None, out: str | Path | None = None,
+        *, force: bool = False, figures: bool = True, recording: bool = True) -> RunOutput:
+    """Simulate, compute the metrics and (with ``out``) write every output file."""
+    folder = prepare_output(out, force) if out is not None else None
+    result = simulate(scenario, plant, controller)
+    metrics = compute_metrics(result, scenario)
+    metrics["versions"] = versions()
+    if folder is not None:
+        write_outputs(folder, scenario, result, metrics, figures=figures, recording=recording)
+    return RunOutput(result, metrics, folder)
+
+
+def write_outputs(folder: Path, scenario: Scenario, result: RunResult, metrics: dict[str, Any], *,
+                  figures: bool, recording: bool) -> None:
+    from .scenario import scenario_to_dict
+
+    result.save(folder)
+    write_json(folder / "scenario.json", scenario_to_dict(scenario))
+    if recording:
+        from .recording import write_recording
+
+        t0 = time.perf_counter()
+        write_recording(folder / "run.rrd", scenario, result, metrics)
+        metrics["recording_wall_time_s"] = time.perf_counter() - t0
+    if figures:
+        from .figures import run_figures
+
+        t0 = time.perf_counter()
+        metrics["figures"] = [p.name for p in run_figures(folder, scenario, [result])]
+        metrics["figures_wall_time_s"] = time.perf_counter() - t0
+    write_json(folder / "metrics.json", metrics)
+
+
+def summary_table(metrics: dict[str, Any]) -> str:
+    """A short human summary of one run's metrics."""
+    def fmt(v):
+        if v is None:
+            return "n/a"
+        if isinstance(v, float):
+            return f"{v:.6g}"
+        if isinstance(v, list):
+            return "[" + ", ".join(fmt(x) for x in v) + "]"
+        return str(v)
+
+    s = metrics.get("safety", {})
+    rows = [
+        ("scenario / plant / controller", f"{metrics['scenario']} / {metrics['plant']} / {metrics['controller']}"),
+        ("completed", f"{metrics['completed']} (t_end = {fmt(metrics['t_end'])} s)"),
+        ("W_beta per vehicle [rad]", fmt(metrics["W_beta"])),
+        ("W_beta mean [rad]", fmt(metrics["W_beta_mean"])),
+        ("W_d [m]", fmt(metrics["W_d"])),
+        ("min obstacle-centre distance [m]", fmt(metrics["min_obstacle_distance"])),
+        ("min pair distance [m]", fmt(metrics["min_pair_distance"])),
+        ("adjacent distance range [m]",
+         f"{fmt(metrics['adjacent_distance_min'])} .. {fmt(metrics['adjacent_distance_max'])}"),
+        ("time outside barrier bounds [s]", fmt(metrics["time_outside_barrier_bounds_s"])),
+        ("safety held (obstacle / pair / adjacent)",
+         f"{s.get('obstacle_clearance_held')} / {s.get('pair_clearance_held')} / {s.get('adjacent_bounds_held')}"),
+        ("max wheel torque [N m]", fmt(metrics.get("max_wheel_torque"))),
+    ]
+    if "max_wheel_slip" in metrics:
+        rows.append(("max wheel slip", fmt(metrics["max_wheel_slip"])))
+        rows.append(("barrier events", str(len(metrics.get("barrier_events", [])))))
+    rows.append(("events", str(len(metrics["events"]))))
+    rows.append(("wall time [s]", fmt(metrics["wall_time_s"])))
+    width = max(len(r[0]) for r in rows)
+    lines = [f"{k.ljust(width)}  {v}" for k, v in rows]
+    for e in metrics["events"][:10]:
+        lines.append(f"  event t={e['time']:.3f}s {e['kind']}: {e['message']}")
+    if len(metrics["events"]) > 10:
+        lines.append(f"  ... {len(metrics['events']) - 10} more events in metrics.json")
+    return "\n".join(lines)

@@ -1,0 +1,70 @@
+"""The paper's scenario, 60 s, on the analytic plant: the safety promises and ARC beating LQR."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from conftest import SCENARIOS
+
+from icvs_mj.cli import main
+from icvs_mj.metrics import compute_metrics
+from icvs_mj.runner import simulate
+
+
+@pytest.fixture(scope="module")
+def paper_runs(paper_scenario):
+    out = {}
+    for name in ("arc", "lqr"):
+        r = simulate(paper_scenario, "analytic", name)
+        out[name] = (r, compute_metrics(r, paper_scenario))
+    return out
+
+
+@pytest.mark.parametrize("name", ["arc", "lqr"])
+def test_paper_run_is_safe_and_completes(paper_runs, paper_scenario, name):
+    r, m = paper_runs[name]
+    a = paper_scenario.apf
+    assert m["completed"] and r.arrays["t"][-1] == pytest.approx(60.0)
+    assert m["min_obstacle_distance"] > a.do_min  # > 4 m from every obstacle centre
+    assert m["min_pair_distance"] > a.d_min  # every pair > 2 m apart
+    assert a.d_min < m["adjacent_distance_min"] and m["adjacent_distance_max"] < a.d_max
+    end = np.array(paper_scenario.reference.points[-1])
+    assert np.linalg.norm(r.arrays["q"][-1, :, :2].mean(axis=0) - end) < 5.0
+    assert all(np.isfinite(r.arrays[k]).all() for k in r.arrays)
+    assert not r.events
+
+
+def test_arc_beats_lqr(paper_runs):
+    assert paper_runs["arc"][1]["W_beta_mean"] < paper_runs["lqr"][1]["W_beta_mean"]
+    assert all(wa < wl for wa, wl in zip(paper_runs["arc"][1]["W_beta"], paper_runs["lqr"][1]["W_beta"],
+                                         strict=True))
+
+
+def test_table4_means_near_the_paper(paper_runs):
+    """PAPER-NOTES: with its readings the mean W^β lands within 5 % of Table 4 (LQR 0.308125, ARC-4 0.084882)."""
+    assert paper_runs["lqr"][1]["W_beta_mean"] == pytest.approx(0.308125, rel=0.05)
+    assert paper_runs["arc"][1]["W_beta_mean"] == pytest.approx(0.084882, rel=0.05)
+
+
+def test_cli_run_writes_arrays_and_metrics(tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = main(["run", str(SCENARIOS / "paper.toml"), "--controller", "lqr", "--set", "simulation.horizon=2",
+               "--out", str(out), "--no-recording", "--no-figures"])
+    assert rc == 0
+    m = json.loads((out / "metrics.json").read_text())
+    for key in ("W_beta", "W_beta_mean", "W_d", "min_obstacle_distance", "min_pair_distance",
+                "adjacent_distance_min", "adjacent_distance_max", "completed", "events", "wall_time_s", "plant",
+                "controller", "scenario"):
+        assert key in m, key
+    assert m["controller"] == "lqr" and m["plant"] == "analytic" and m["completed"] is True
+    assert len(m["W_beta"]) == 4
+    with np.load(out / "result.npz") as z:
+        assert z["q"].shape == (201, 4, 3)
+    assert "W_beta mean" in capsys.readouterr().out
+    # a second run into the same folder refuses to clobber it
+    rc = main(["run", str(SCENARIOS / "paper.toml"), "--set", "simulation.horizon=1", "--out", str(out),
+               "--no-recording", "--no-figures"])
+    assert rc == 2
+    assert json.loads((out / "metrics.json").read_text())["controller"] == "lqr"
