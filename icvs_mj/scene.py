@@ -1,0 +1,308 @@
+"""Compose the MuJoCo scene with ``mujoco.MjSpec``: a floor, N prefixed vehicles and static obstacles.
+
+The vehicle lives in ``models/vehicle.xml`` (it opens in MuJoCo's viewer by itself).  ``build_scene``
+attaches one copy of its ``chassis`` body per vehicle at a frame placed at the vehicle's pose, with the
+prefix ``v<i>/`` on every name (``v0/chassis``, ``v0/root``, ``v0/u_L`` ...), and adds the obstacles as
+static cylinders ``obstacle<k>``.  ``SceneIndex`` resolves every name the plant needs to ids once, from the
+compiled model, so nothing downstream slices MuJoCo arrays with magic numbers.
+
+Contact parameters: the floor carries the scenario's friction; the wheels' own friction is tiny, and two
+geoms of equal priority take the element-wise maximum, so the floor's value is the one that acts on the
+wheels (see the header of ``models/vehicle.xml``).  MuJoCo planes are infinite for collision; the floor's
+size only sets how much of it is drawn.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+# Names inside models/vehicle.xml (before the per-vehicle prefix).  Wheel order is always (L, R): L is the
+# wheel at y = -l^w that carries u^L (Eq. 68 and PAPER-NOTES "Wheel sides").
+CHASSIS = "chassis"
+ROOT_JOINT = "root"
+AXLE_SITE = "axle"
+WHEEL_BODIES = ("wheel_L", "wheel_R")
+WHEEL_JOINTS = ("hinge_L", "hinge_R")
+WHEEL_GEOMS = ("wheel_L_contact", "wheel_R_contact")
+ACTUATORS = ("u_L", "u_R")
+FLOOR = "floor"
+OBSTACLE = "obstacle{}"
+
+INTEGRATORS = {
+    "euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+}
+
+# qvel offsets, inside one free joint, of the planar coordinates q = [x, y, psi]: the linear part is the
+# world-frame velocity of the body origin, the angular part is in the body frame, so index 5 is the yaw
+# rate while the chassis is level (API-NOTES section 4).
+PLANAR_DOF_OFFSETS = (0, 1, 5)
+
+
+def vehicle_prefix(i: int) -> str:
+    """The name prefix of vehicle ``i`` in a composed scene."""
+    return f"v{i}/"
+
+
+def vehicle_spec_path() -> Path:
+    """Path of ``models/vehicle.xml`` in the repository (the project is installed editable)."""
+    path = Path(__file__).resolve().parent.parent / "models" / "vehicle.xml"
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"vehicle model not found at {path}; is icvs_mj installed from its repository?"
+        )
+    return path
+
+
+def _integrator(name: str) -> mujoco.mjtIntegrator:
+    try:
+        return INTEGRATORS[name.lower()]
+    except KeyError:
+        close = difflib.get_close_matches(name.lower(), INTEGRATORS, n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise ValueError(f"unknown integrator {name!r} (one of {sorted(INTEGRATORS)}){hint}") from None
+
+
+def _positive(name: str, value: float) -> float:
+    value = float(value)
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    return value
+
+
+def build_scene(
+    poses,
+    obstacles: Sequence[tuple[Sequence[float], float]] = (),
+    *,
+    timestep: float = 1e-3,
+    integrator: str = "implicitfast",
+    floor_friction: float = 1.0,
+    torque_limit: float = 20.0,
+    obstacle_height: float = 1.0,
+    floor_margin: float = 15.0,
+) -> mujoco.MjSpec:
+    """Compose the scene for vehicles at ``poses`` among circular ``obstacles``.
+
+    poses:          (N, 3) rows [x, y, psi] (m, m, rad) of the axle midpoints; the vehicles start at rest
+                    with their wheels touching the floor (frame height = wheel radius).
+    obstacles:      sequence of ``(center_xy, radius)``; each becomes a static cylinder ``obstacle<k>`` of
+                    height ``obstacle_height`` standing on the floor.
+    floor_friction: sliding friction mu of the floor, which the wheels inherit (max rule, see module doc).
+    torque_limit:   every wheel motor gets ctrlrange = forcerange = [-torque_limit, torque_limit] (N m).
+    floor_margin:   the drawn floor extends this far (m) beyond the poses and obstacles.
+    Options: the given timestep and integrator, elliptic friction cones.
+    """
+    poses = np.asarray(poses, dtype=float)
+    if poses.ndim != 2 or poses.shape[1] != 3 or len(poses) == 0 or not np.all(np.isfinite(poses)):
+        raise ValueError(
+            f"poses must be a finite (N, 3) array of [x, y, psi] with N >= 1, got shape {poses.shape}"
+        )
+    obstacles = [(np.asarray(c, dtype=float), float(r)) for c, r in obstacles]
+    for k, (c, r) in enumerate(obstacles):
+        if c.shape != (2,) or not np.all(np.isfinite(c)) or not (math.isfinite(r) and r > 0):
+            raise ValueError(f"obstacle {k}: need (center_xy, radius > 0), got ({c.tolist()}, {r})")
+    timestep = _positive("timestep", timestep)
+    floor_friction = _positive("floor_friction", floor_friction)
+    torque_limit = _positive("torque_limit", torque_limit)
+    obstacle_height = _positive("obstacle_height", obstacle_height)
+    floor_margin = _positive("floor_margin", floor_margin)
+
+    spec = mujoco.MjSpec()
+    spec.modelname = "icvs_scene"
+    spec.option.timestep = timestep
+    spec.option.integrator = _integrator(integrator)
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.visual.global_.offwidth = 1280
+    spec.visual.global_.offheight = 720
+
+    # Extent of everything placed, to size the drawn floor and the overview camera.
+    lo = poses[:, :2].min(axis=0)
+    hi = poses[:, :2].max(axis=0)
+    for c, r in obstacles:
+        lo = np.minimum(lo, c - r)
+        hi = np.maximum(hi, c + r)
+    center = (lo + hi) / 2
+    half = (hi - lo) / 2 + floor_margin
+
+    spec.add_texture(
+        name="grid",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        width=512,
+        height=512,
+        rgb1=[0.32, 0.36, 0.40],
+        rgb2=[0.26, 0.30, 0.34],
+        mark=mujoco.mjtMark.mjMARK_EDGE,
+        markrgb=[0.6, 0.6, 0.6],
+    )
+    grid = spec.add_material(name="grid", texrepeat=[0.5, 0.5], texuniform=True, reflectance=0.05)
+    grid.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"  # 1 m squares
+
+    wb = spec.worldbody
+    wb.add_light(
+        name="sun",
+        pos=[center[0], center[1], 30.0],
+        dir=[0, 0, -1],
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+    )
+    wb.add_geom(
+        name=FLOOR,
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        pos=[center[0], center[1], 0.0],
+        size=[half[0], half[1], 1.0],
+        friction=[floor_friction, 0.005, 0.0001],
+        material="grid",
+    )
+    fovy = 45.0
+    cam_height = 1.1 * max(half[0] * 720 / 1280, half[1]) / math.tan(math.radians(fovy / 2))
+    wb.add_camera(name="top", pos=[center[0], center[1], cam_height], quat=[1, 0, 0, 0], fovy=fovy)
+
+    path = vehicle_spec_path()
+    for i, (x, y, psi) in enumerate(poses):
+        # Attaching is by reference, so every copy needs its own child spec (API-NOTES section 1).
+        child = mujoco.MjSpec.from_file(str(path))
+        r = child.geom(WHEEL_GEOMS[0]).size[0]
+        frame = wb.add_frame(pos=[x, y, r], quat=[math.cos(psi / 2), 0.0, 0.0, math.sin(psi / 2)])
+        frame.attach_body(child.body(CHASSIS), vehicle_prefix(i), "")
+
+    for k, (c, r) in enumerate(obstacles):
+        wb.add_geom(
+            name=OBSTACLE.format(k),
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            pos=[c[0], c[1], obstacle_height / 2],
+            size=[r, obstacle_height / 2, 0.0],
+            rgba=[0.75, 0.30, 0.25, 1.0],
+        )
+
+    for act in spec.actuators:
+        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.ctrlrange = [-torque_limit, torque_limit]
+        act.forcerange = [-torque_limit, torque_limit]
+    return spec
+
+
+def compile_scene(spec: mujoco.MjSpec) -> mujoco.MjModel:
+    """Compile a spec from ``build_scene`` into a model."""
+    return spec.compile()
+
+
+def write_scene_xml(spec: mujoco.MjSpec, path) -> Path:
+    """Write the composed scene as one self-contained MJCF file (opens in MuJoCo's viewer).
+
+    The spec is saved as written (``compiler.savecompiled = False``): the compiled-values form rounds
+    numbers to 6 significant digits (the chassis yaw inertia 7.340065957... came back as 7.34007), while
+    the as-written form keeps every number exactly and reloads to the same model.
+    """
+    path = Path(path)
+    saved = spec.compiler.savecompiled
+    spec.compiler.savecompiled = False
+    try:
+        xml = spec.to_xml()
+    finally:
+        spec.compiler.savecompiled = saved
+    path.write_text(xml)
+    return path
+
+
+def _id(model: mujoco.MjModel, objtype: mujoco.mjtObj, name: str) -> int:
+    i = mujoco.mj_name2id(model, objtype, name)
+    if i < 0:
+        raise ValueError(f"the model has no {objtype.name.removeprefix('mjOBJ_').lower()} named {name!r}")
+    return i
+
+
+def _frozen(a) -> np.ndarray:
+    a = np.asarray(a, dtype=int)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class SceneIndex:
+    """Ids and addresses of a compiled scene, resolved once from names.  Wheel columns are (L, R).
+
+    root_qpos:      (N,) qpos address of each free joint: [x, y, z, qw, qx, qy, qz] follow it.
+    root_dof:       (N,) dof address of each free joint: [vx, vy, vz] (world, at the axle midpoint) and
+                    [wx, wy, wz] (chassis frame) follow it.
+    chassis_body:   (N,) body id of each chassis.
+    vehicle_bodies: per vehicle, the ids of all its bodies (chassis and wheels), for run-time mass scaling.
+    wheel_qpos:     (N, 2) qpos addresses of the wheel hinges.
+    wheel_dof:      (N, 2) dof addresses of the wheel hinges.
+    actuator:       (N, 2) actuator ids of u^L, u^R (also the indices into ``data.ctrl``).
+    wheel_geom:     (N, 2) ids of the wheels' contact geoms.
+    axle_site:      (N,) site id of each axle midpoint.
+    floor_geom:     geom id of the floor.
+    obstacle_geom:  (K,) geom ids of the obstacles, in order.
+    """
+
+    n_vehicles: int
+    root_qpos: np.ndarray
+    root_dof: np.ndarray
+    chassis_body: np.ndarray
+    vehicle_bodies: tuple[np.ndarray, ...]
+    wheel_qpos: np.ndarray
+    wheel_dof: np.ndarray
+    actuator: np.ndarray
+    wheel_geom: np.ndarray
+    axle_site: np.ndarray
+    floor_geom: int
+    obstacle_geom: np.ndarray
+
+    @property
+    def planar_dof(self) -> np.ndarray:
+        """(N, 3) qvel/qacc indices of [x, y, psi] of each vehicle (yaw: body z, equal to world z when level)."""
+        return _frozen(self.root_dof[:, None] + np.array(PLANAR_DOF_OFFSETS))
+
+    @classmethod
+    def from_model(cls, model: mujoco.MjModel, n_vehicles: int) -> SceneIndex:
+        n = int(n_vehicles)
+        if n < 1:
+            raise ValueError(f"n_vehicles must be >= 1, got {n_vehicles!r}")
+        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, vehicle_prefix(n) + CHASSIS) >= 0:
+            raise ValueError(f"the model holds more than {n} vehicles")
+        O = mujoco.mjtObj
+        root_qpos, root_dof, chassis, bodies = [], [], [], []
+        wheel_qpos, wheel_dof, actuator, wheel_geom, axle = [], [], [], [], []
+        for i in range(n):
+            p = vehicle_prefix(i)
+            j = _id(model, O.mjOBJ_JOINT, p + ROOT_JOINT)
+            if model.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE:
+                raise ValueError(f"joint {p + ROOT_JOINT!r} is not a free joint")
+            root_qpos.append(model.jnt_qposadr[j])
+            root_dof.append(model.jnt_dofadr[j])
+            b = _id(model, O.mjOBJ_BODY, p + CHASSIS)
+            chassis.append(b)
+            bodies.append(_frozen(np.flatnonzero(model.body_rootid == b)))
+            hinges = [_id(model, O.mjOBJ_JOINT, p + name) for name in WHEEL_JOINTS]
+            wheel_qpos.append([model.jnt_qposadr[h] for h in hinges])
+            wheel_dof.append([model.jnt_dofadr[h] for h in hinges])
+            actuator.append([_id(model, O.mjOBJ_ACTUATOR, p + name) for name in ACTUATORS])
+            wheel_geom.append([_id(model, O.mjOBJ_GEOM, p + name) for name in WHEEL_GEOMS])
+            axle.append(_id(model, O.mjOBJ_SITE, p + AXLE_SITE))
+        obstacles = []
+        while (k := mujoco.mj_name2id(model, O.mjOBJ_GEOM, OBSTACLE.format(len(obstacles)))) >= 0:
+            obstacles.append(k)
+        return cls(
+            n_vehicles=n,
+            root_qpos=_frozen(root_qpos),
+            root_dof=_frozen(root_dof),
+            chassis_body=_frozen(chassis),
+            vehicle_bodies=tuple(bodies),
+            wheel_qpos=_frozen(wheel_qpos),
+            wheel_dof=_frozen(wheel_dof),
+            actuator=_frozen(actuator),
+            wheel_geom=_frozen(wheel_geom),
+            axle_site=_frozen(axle),
+            floor_geom=_id(model, O.mjOBJ_GEOM, FLOOR),
+            obstacle_geom=_frozen(obstacles),
+        )
