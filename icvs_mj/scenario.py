@@ -1,0 +1,938 @@
+"""Scenarios as validated data: frozen dataclasses behind a TOML loader.
+
+A scenario file describes everything one run needs (see ``scenarios/paper.toml``, which is the paper's
+section-5 set-up).  Every section maps to one frozen dataclass below; the loader rejects unknown keys
+(with a did-you-mean), wrong types, non-finite numbers and set-ups that cannot work, always naming the
+field path and the offending value.
+
+Dotted overrides (``--set control.k_beta=10``) are applied to the raw TOML tree before validation, so
+they go through exactly the same checks as the file.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import difflib
+import hashlib
+import json
+import math
+import tomllib
+import types
+import typing
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from .errors import ScenarioError
+
+# ----------------------------------------------------------------------------------------------------------
+# Schema.  Field docs say the symbol used in the paper and the equation/table it comes from.
+# ----------------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Vehicles:
+    """Initial state of the swarm (Eq. 61).  Pose rows are [x, y, psi] in m, m, rad; ring order."""
+
+    poses: tuple[tuple[float, float, float], ...]
+    velocities: tuple[tuple[float, float, float], ...] | None = None  # [xdot, ydot, psidot]; None = rest
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """Physical parameters of every ICV (Table 1), shared by the reduced model and the MJCF."""
+
+    mass: float = 50.0  # m̄, kg
+    inertia: float = 12.5  # Ī, kg m^2, yaw inertia about the reference point (axle midpoint)
+    com_offset: float = 0.30  # ℓ, m, centre of mass to the axle (behind it, PAPER-NOTES)
+    wheel_radius: float = 0.08  # r, m
+    half_track: float = 0.35  # ℓ^w, m, wheel to centreline
+    envelope_radius: float = 0.75  # R_v, m, Eq. 4: radius about the axle midpoint enclosing the body
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A static circular obstacle (Eq. 62)."""
+
+    center: tuple[float, float]
+    radius: float  # R_o, m
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The reference curve: the polynomial y(x) through ``points`` (Eqs. 63-64), travelled by the
+    attraction point p_a(t) at constant arc-length speed from the first point, then held at the last.
+    Give exactly one of ``speed`` (m/s) or ``traverse_time`` (s to cover the whole curve)."""
+
+    points: tuple[tuple[float, float], ...]
+    degree: int | None = None  # polynomial degree; None = len(points) - 1 (interpolation)
+    speed: float | None = None
+    traverse_time: float | None = None
+
+
+@dataclass(frozen=True)
+class Spacing:
+    """Reference adjacent distance d_f(t) and the barrier's error bound ē (Eqs. 13-17, 71, 74, 75).
+
+    constant:    d_f = value
+    cosine:      d_f = value + amplitude cos(frequency t)            (Eq. 74)
+    exponential: d_f = value + amplitude exp(-rate t)                 (Eq. 75)
+    """
+
+    profile: Literal["constant", "cosine", "exponential"] = "constant"
+    value: float = 4.0
+    amplitude: float = 0.0
+    frequency: float = 0.0  # rad/s (cosine)
+    rate: float = 0.0  # 1/s (exponential)
+    error_bound: float = 2.0  # ē, m: the barrier keeps |d - d_f| < ē
+
+
+@dataclass(frozen=True)
+class APF:
+    """Artificial potential field guidance (Eqs. 5-8, Table 3)."""
+
+    k_a: float = 0.5  # attraction gain, 1/s
+    k_o: float = 3.0  # obstacle repulsion gain
+    k_v: float = 5.0  # k̲^v, lower-bound (collision avoidance) gain
+    k_v_bar: float = 0.4  # k̄^v, upper-bound (cohesion) gain
+    d_min: float = 2.0  # d̲, m
+    d_max: float = 6.0  # d̄, m
+    do_min: float = 4.0  # d̲_o, m, obstacle safety distance
+    do_max: float = 8.0  # d̄_o, m, obstacle activation radius
+
+
+@dataclass(frozen=True)
+class Control:
+    """Constraint-following controller (Eqs. 10-12, 18, 30-43, 70; Table 3).
+
+    ``controller``: ``arc`` (τ_g + τ_s + τ_r), ``lqr`` (τ_g + τ_s + τ_L, Eq. 70) or ``nominal`` (τ_g only,
+    the paper's time-varying runs).  ``robust_gain_cap`` and ``heading_offset`` are documented deviations
+    from the paper (defaults: off), see ``constraint_following``.
+    """
+
+    controller: Literal["arc", "lqr", "nominal"] = "arc"
+    lambda_a: float = 1.0  # λ_a, heading convergence gain, 1/s
+    P: float = 1.0  # weighting (scalar per vehicle)
+    k_beta: float = 18.0  # k_β
+    k1: float = 5.0  # adaptive gain (Eq. 42)
+    k2: float = 0.02  # leakage (Eq. 42)
+    alpha0: float = 1.0  # α(0)
+    eps_omega: float = 1.0  # ε_ω (Eq. 41)
+    Kp: float = 12.0  # K_p (Eq. 18), 1/s^2
+    Kd: float = 6.0  # K_d (Eq. 18), 1/s
+    kappa: float = 1.0  # κ (Eq. 70)
+    K_L: float = 0.15  # K_L (Eq. 70)
+    robust_gain_cap: float = math.inf  # cap on ω (α Π)^2; inf = the paper
+    heading_offset: float = 0.0  # f0, m/s: ψ^a from f + f0 h; 0 = the paper's atan2(f)
+
+
+@dataclass(frozen=True)
+class Model:
+    """Reduced dynamics variant (Eqs. 65-67): ``paper`` as printed, ``rigid`` with M23 = M32 = -mℓ cos ψ."""
+
+    variant: Literal["paper", "rigid"] = "paper"
+
+
+@dataclass(frozen=True)
+class Uncertainty:
+    """Parametric variation (Eq. 69) and sinusoidal disturbances (Table 2).
+
+    m(t) = m̄ (1 + mass_variation sin(variation_frequency t)), likewise I(t) with inertia_variation.
+    Disturbance on vehicle i, component c (x force, y force, yaw moment, world frame):
+    amplitude[i][c] * (sin or cos)(disturbance_frequency t) with the function named by kind[i][c].
+    Empty ``amplitude`` = no disturbance.
+    """
+
+    mass_variation: float = 0.0
+    inertia_variation: float = 0.0
+    variation_frequency: float = 2.0
+    disturbance_frequency: float = 1.0
+    amplitude: tuple[tuple[float, float, float], ...] = ()
+    kind: tuple[tuple[str, str, str], ...] = ()
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """Horizon and the analytic plant's integrator (the paper: ode15s, RelTol 1e-5, AbsTol 1e-7,
+    MaxStep 0.05 s)."""
+
+    horizon: float = 60.0
+    solver: Literal["BDF", "Radau", "LSODA"] = "BDF"
+    rtol: float = 1e-5
+    atol: float = 1e-7
+    max_step: float = 0.05
+    output_dt: float = 0.01  # sampling of the result arrays
+
+
+@dataclass(frozen=True)
+class MuJoCo:
+    """The MuJoCo plant: physics, contact and how τ becomes wheel torques (see ``realization``)."""
+
+    timestep: float = 0.001  # physics step, s
+    control_period: float = 0.001  # must be a multiple of timestep
+    integrator: Literal["implicitfast", "euler", "rk4"] = "implicitfast"
+    floor_friction: float = 1.0  # tire-floor sliding friction coefficient
+    torque_limit: float = 20.0  # |u| per wheel, N m
+    realization: str = "lookahead"
+    lookahead: float = 0.3  # L, m (look-ahead realization)
+    output_dt: float = 0.01
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    vehicles: Vehicles
+    reference: Reference
+    description: str = ""
+    seed: int = 0
+    vehicle: Vehicle = field(default_factory=Vehicle)
+    obstacles: tuple[Obstacle, ...] = ()
+    spacing: Spacing = field(default_factory=Spacing)
+    apf: APF = field(default_factory=APF)
+    control: Control = field(default_factory=Control)
+    model: Model = field(default_factory=Model)
+    uncertainty: Uncertainty = field(default_factory=Uncertainty)
+    simulation: Simulation = field(default_factory=Simulation)
+    mujoco: MuJoCo = field(default_factory=MuJoCo)
+
+    @property
+    def n_vehicles(self) -> int:
+        return len(self.vehicles.poses)
+
+    def q0(self) -> np.ndarray:
+        """Initial generalized coordinates, shape (N, 3)."""
+        return np.array(self.vehicles.poses, dtype=float)
+
+    def qd0(self) -> np.ndarray:
+        """Initial generalized velocities, shape (N, 3)."""
+        if self.vehicles.velocities is None:
+            return np.zeros((self.n_vehicles, 3))
+        return np.array(self.vehicles.velocities, dtype=float)
+
+    def obstacle_centers(self) -> np.ndarray:
+        return np.array([o.center for o in self.obstacles], dtype=float).reshape(-1, 2)
+
+    def obstacle_radii(self) -> np.ndarray:
+        return np.array([o.radius for o in self.obstacles], dtype=float)
+
+    def replace(self, **sections: Any) -> Scenario:
+        return dataclasses.replace(self, **sections)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Validation tables.  Everything a check needs that is not expressed by the type annotations above.
+# ----------------------------------------------------------------------------------------------------------
+
+#: Names ``mujoco.realization`` may take: how the controller's τ ∈ R^3 becomes two wheel torques.  The
+#: MuJoCo plant picks its implementation from this name; add a name here when you add one there.
+REALIZATIONS: tuple[str, ...] = ("paper", "nonholonomic", "lookahead")
+
+#: Disturbance shapes allowed in ``uncertainty.kind`` (Table 2).
+DISTURBANCE_KINDS: tuple[str, ...] = ("sin", "cos")
+
+#: Fields where an infinite value is meaningful ("no cap").  NaN is never accepted.
+_INF_ALLOWED: frozenset[str] = frozenset({"control.robust_gain_cap"})
+
+
+@dataclass(frozen=True)
+class _Range:
+    """A numeric bound: ``lo <(=) value <(=) hi``; ``None`` = unbounded on that side."""
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+
+    def holds(self, v: float) -> bool:
+        if self.lo is not None and (v <= self.lo if self.lo_open else v < self.lo):
+            return False
+        if self.hi is not None and (v >= self.hi if self.hi_open else v > self.hi):
+            return False
+        return True
+
+    def describe(self) -> str:
+        if self.hi is None:
+            return f"must be {'>' if self.lo_open else '>='} {self.lo:g}"
+        if self.lo is None:
+            return f"must be {'<' if self.hi_open else '<='} {self.hi:g}"
+        return (
+            f"must be in {'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}{')' if self.hi_open else ']'}"
+        )
+
+
+_GT0 = _Range(lo=0.0, lo_open=True)
+_GE0 = _Range(lo=0.0)
+_GE1 = _Range(lo=1.0)
+_UNIT = _Range(lo=0.0, hi=1.0, hi_open=True)
+
+#: Per-field bounds, checked as each field is converted (so the message carries the exact path,
+#: ``obstacles[1].radius`` included).  Fields not listed are free (e.g. spacing.amplitude, positions).
+_BOUNDS: dict[type, dict[str, _Range]] = {
+    Scenario: {"seed": _GE0},
+    Vehicle: {
+        "mass": _GT0,
+        "inertia": _GT0,
+        "com_offset": _GE0,
+        "wheel_radius": _GT0,
+        "half_track": _GT0,
+        "envelope_radius": _GT0,
+    },
+    Obstacle: {"radius": _GT0},
+    Reference: {"degree": _GE1, "speed": _GT0, "traverse_time": _GT0},
+    Spacing: {"value": _GT0, "frequency": _GE0, "rate": _GE0, "error_bound": _GT0},
+    APF: {name: _GT0 for name in ("k_a", "k_o", "k_v", "k_v_bar", "d_min", "d_max", "do_min", "do_max")},
+    Control: {
+        **{
+            name: _GT0
+            for name in ("lambda_a", "P", "k_beta", "k1", "alpha0", "eps_omega", "Kp", "Kd", "kappa", "K_L")
+        },
+        "k2": _GE0,
+        "robust_gain_cap": _GT0,
+        "heading_offset": _GE0,
+    },
+    Uncertainty: {
+        "mass_variation": _UNIT,
+        "inertia_variation": _UNIT,
+        "variation_frequency": _GE0,
+        "disturbance_frequency": _GE0,
+    },
+    Simulation: {name: _GT0 for name in ("horizon", "rtol", "atol", "max_step", "output_dt")},
+    MuJoCo: {
+        name: _GT0
+        for name in ("timestep", "control_period", "floor_friction", "torque_limit", "lookahead", "output_dt")
+    },
+}
+
+#: How fixed-length rows read, for the "wrong length" message (key: field path without indices).
+_ROW_LAYOUT: dict[str, str] = {
+    "vehicles.poses": "3 numbers [x, y, psi]",
+    "vehicles.velocities": "3 numbers [xdot, ydot, psidot]",
+    "obstacles.center": "2 numbers [x, y]",
+    "reference.points": "2 numbers [x, y]",
+    "uncertainty.amplitude": "3 numbers [x force, y force, yaw moment]",
+    "uncertainty.kind": "3 names [x, y, yaw]",
+}
+
+#: Relative tolerance of "control_period is an integer multiple of timestep".
+_PERIOD_RTOL = 1e-9
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Error helpers
+# ----------------------------------------------------------------------------------------------------------
+
+
+def _show(value: Any, limit: int = 80) -> str:
+    """A short, readable rendering of an offending value."""
+    value = _lists(value)
+    try:
+        text = repr(value)
+    except Exception:  # pragma: no cover - repr of user data never fails for TOML/JSON values
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _lists(value: Any) -> Any:
+    """Nested tuples as lists, so messages show values the way the TOML file wrote them."""
+    if isinstance(value, (tuple, list)):
+        return [_lists(v) for v in value]
+    return value
+
+
+def _type_name(value: Any) -> str:
+    return {
+        bool: "boolean",
+        int: "integer",
+        float: "float",
+        str: "string",
+        list: "array",
+        tuple: "array",
+        dict: "table",
+    }.get(type(value), type(value).__name__)
+
+
+def _did_you_mean(word: Any, candidates: typing.Iterable[str], prefix: str = "") -> str:
+    """`` (did you mean 'x'?)`` when ``word`` is close to a candidate, else ``""``."""
+    if not isinstance(word, str):
+        return ""
+    close = difflib.get_close_matches(word, list(candidates), n=3, cutoff=0.6)
+    if not close:
+        # get_close_matches misses simple case slips ("kp" for "Kp"); try those too.
+        close = [c for c in candidates if c.lower() == word.lower()]
+    if not close:
+        return ""
+    return " (did you mean " + " or ".join(f"'{prefix}{c}'" for c in close) + "?)"
+
+
+def _err(source: str, fpath: str, problem: str, value: Any = dataclasses.MISSING) -> ScenarioError:
+    """``<source>: <field path>: <problem>, got <value>``."""
+    shown = "" if value is dataclasses.MISSING else f", got {_show(value)}"
+    where = f"{fpath}: " if fpath else ""
+    return ScenarioError(
+        f"{where}{problem}{shown}",
+        path=source,
+        field=fpath or None,
+        value=None if value is dataclasses.MISSING else value,
+    )
+
+
+def _join(prefix: str, name: str) -> str:
+    return f"{prefix}.{name}" if prefix else name
+
+
+def _bound_key(fpath: str) -> str:
+    """``obstacles[1].radius`` -> ``obstacles.radius`` (the key of _INF_ALLOWED style tables)."""
+    out, depth = [], 0
+    for ch in fpath:
+        if ch == "[":
+            depth += 1
+        elif ch == "]":
+            depth -= 1
+        elif depth == 0:
+            out.append(ch)
+    return "".join(out)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Generic conversion of a TOML tree into the dataclasses, driven by the annotations.
+# ----------------------------------------------------------------------------------------------------------
+
+_HINTS: dict[type, dict[str, Any]] = {}
+
+
+def _hints(cls: type) -> dict[str, Any]:
+    if cls not in _HINTS:
+        _HINTS[cls] = typing.get_type_hints(cls)
+    return _HINTS[cls]
+
+
+def _is_optional(tp: Any) -> tuple[bool, Any]:
+    """``X | None`` -> (True, X); anything else -> (False, tp)."""
+    origin = typing.get_origin(tp)
+    if origin is typing.Union or origin is types.UnionType:
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(args) == 1 and len(typing.get_args(tp)) == 2:
+            return True, args[0]
+    return False, tp
+
+
+def _describe_type(tp: Any, fpath: str = "", plural: bool = False) -> str:
+    """What a field expects, for messages: "a number", "an array of rows of 3 numbers [x, y, psi]"."""
+    optional, inner = _is_optional(tp)
+    if optional:
+        return _describe_type(inner, fpath, plural)
+    origin = typing.get_origin(tp)
+    simple = {float: ("a number", "numbers"), int: ("an integer", "integers"), str: ("a string", "strings")}
+    if tp in simple:
+        return simple[tp][plural]
+    if tp is bool:
+        return "booleans" if plural else "true or false"
+    if origin is Literal:
+        return ("names " if plural else "") + "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return "arrays" if plural else f"an array of {_describe_type(args[0], fpath, plural=True)}"
+        layout = _ROW_LAYOUT.get(_bound_key(fpath), f"{len(args)} items")
+        return f"rows of {layout}" if plural else f"an array of {layout}"
+    if dataclasses.is_dataclass(tp):
+        return "tables" if plural else "a table"
+    return str(tp)  # pragma: no cover
+
+
+def _convert(tp: Any, value: Any, fpath: str, source: str) -> Any:
+    """Convert the TOML value ``value`` at ``fpath`` into type ``tp``, or raise ScenarioError."""
+    optional, tp = _is_optional(tp)
+    if value is None:
+        if optional:
+            return None
+        raise _err(source, fpath, f"expected {_describe_type(tp, fpath)}", value)
+
+    origin = typing.get_origin(tp)
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise _err(source, fpath, f"expected a number, got {_type_name(value)} {_show(value)}")
+        try:
+            out = float(value)
+        except OverflowError:
+            raise _err(source, fpath, "number too large", value) from None
+        if math.isnan(out):
+            raise _err(source, fpath, "must be a finite number, not NaN", value)
+        if math.isinf(out) and _bound_key(fpath) not in _INF_ALLOWED:
+            raise _err(source, fpath, "must be a finite number", value)
+        return out
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise _err(source, fpath, f"expected an integer, got {_type_name(value)} {_show(value)}")
+        return int(value)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise _err(source, fpath, f"expected true or false, got {_type_name(value)} {_show(value)}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise _err(source, fpath, f"expected a string, got {_type_name(value)} {_show(value)}")
+        return value
+    if origin is Literal:
+        allowed = typing.get_args(tp)
+        if not isinstance(value, str) or value not in allowed:
+            names = ", ".join(repr(a) for a in allowed)
+            raise _err(source, fpath, f"must be one of {names}{_did_you_mean(value, allowed)}", value)
+        return value
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise _err(
+                source, fpath, f"expected {_describe_type(tp, fpath)}, got {_type_name(value)} {_show(value)}"
+            )
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v, f"{fpath}[{i}]", source) for i, v in enumerate(value))
+        if len(value) != len(args):
+            layout = _ROW_LAYOUT.get(_bound_key(fpath), f"{len(args)} items")
+            raise _err(
+                source, fpath, f"expected an array of {layout}, got {len(value)} items: {_show(value)}"
+            )
+        return tuple(
+            _convert(a, v, f"{fpath}[{i}]", source) for i, (a, v) in enumerate(zip(args, value, strict=True))
+        )
+    if dataclasses.is_dataclass(tp) and isinstance(tp, type):
+        return _convert_dataclass(tp, value, fpath, source)
+    raise TypeError(f"scenario schema: unsupported annotation {tp!r} at {fpath}")  # pragma: no cover
+
+
+def _convert_dataclass(cls: type, data: Any, prefix: str, source: str) -> Any:
+    if not isinstance(data, dict):
+        what = f"[{prefix}]" if prefix else "the scenario"
+        raise _err(source, prefix, f"expected a table ({what}), got {_type_name(data)} {_show(data)}")
+    hints = _hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in fields:
+            shown = _join(prefix, str(key))
+            base = f"{prefix}." if prefix else ""
+            allowed = ", ".join(fields)
+            raise _err(
+                source,
+                shown,
+                f"unknown key{_did_you_mean(key, fields, base)}; "
+                f"allowed keys{' in [' + prefix + ']' if prefix else ''}: {allowed}",
+            )
+    bounds = _BOUNDS.get(cls, {})
+    kwargs: dict[str, Any] = {}
+    for name, f in fields.items():
+        fpath = _join(prefix, name)
+        if name not in data:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise _err(source, fpath, f"missing required field ({_describe_type(hints[name], fpath)})")
+            continue
+        value = _convert(hints[name], data[name], fpath, source)
+        bound = bounds.get(name)
+        if bound is not None and value is not None and not bound.holds(value):
+            raise _err(source, fpath, bound.describe(), value)
+        kwargs[name] = value
+    return cls(**kwargs)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Checks across fields and sections
+# ----------------------------------------------------------------------------------------------------------
+
+
+def reference_distance0(spacing: Spacing) -> float:
+    """d_f(0): ``value`` for the constant profile, ``value + amplitude`` for cosine (Eq. 74) and
+    exponential (Eq. 75)."""
+    if spacing.profile == "constant":
+        return spacing.value
+    return spacing.value + spacing.amplitude
+
+
+def _check_sections(s: Scenario, source: str) -> None:
+    # Vehicles
+    n = s.n_vehicles
+    if n < 3:
+        raise _err(
+            source, "vehicles.poses", f"a swarm needs at least 3 vehicles, {n} given", s.vehicles.poses
+        )
+    if s.vehicles.velocities is not None and len(s.vehicles.velocities) != n:
+        raise _err(
+            source,
+            "vehicles.velocities",
+            f"needs one row per vehicle ({n}, as vehicles.poses), {len(s.vehicles.velocities)} rows given",
+            s.vehicles.velocities,
+        )
+
+    # Vehicle: the reduced mass matrix [[m, 0, ±mℓ s], [0, m, ∓mℓ c], [.., .., I]] is positive definite
+    # iff I > m ℓ^2 (Ī is about the reference point, so the central inertia is Ī - m ℓ^2 > 0).
+    v = s.vehicle
+    if not v.inertia > v.mass * v.com_offset * v.com_offset:
+        raise _err(
+            source,
+            "vehicle.inertia",
+            f"must exceed vehicle.mass * vehicle.com_offset^2 = {v.mass * v.com_offset * v.com_offset:g} "
+            "(otherwise the mass matrix is not positive definite)",
+            v.inertia,
+        )
+
+    # Reference curve
+    r = s.reference
+    pts = r.points
+    if len(pts) < 2:
+        raise _err(source, "reference.points", f"needs at least 2 points, {len(pts)} given", pts)
+    for i in range(1, len(pts)):
+        if not pts[i][0] > pts[i - 1][0]:
+            raise _err(
+                source,
+                f"reference.points[{i}]",
+                f"x must increase strictly along the curve (previous point has x = {pts[i - 1][0]:g})",
+                pts[i],
+            )
+    if r.degree is not None and r.degree >= len(pts):
+        raise _err(
+            source,
+            "reference.degree",
+            f"must be less than the number of reference.points ({len(pts)})",
+            r.degree,
+        )
+    if (r.speed is None) == (r.traverse_time is None):
+        both = "both are" if r.speed is not None else "neither is"
+        raise _err(
+            source,
+            "reference",
+            f"give exactly one of reference.speed or reference.traverse_time ({both} set)",
+            {"speed": r.speed, "traverse_time": r.traverse_time},
+        )
+
+    # Spacing profile
+    sp = s.spacing
+    if sp.profile == "cosine" and not sp.frequency > 0:
+        raise _err(source, "spacing.frequency", "must be > 0 when spacing.profile = 'cosine'", sp.frequency)
+    if sp.profile == "exponential" and not sp.rate > 0:
+        raise _err(source, "spacing.rate", "must be > 0 when spacing.profile = 'exponential'", sp.rate)
+
+    # APF bounds
+    a = s.apf
+    if not a.d_min < a.d_max:
+        raise _err(source, "apf.d_min", f"must be less than apf.d_max = {a.d_max:g}", a.d_min)
+    if not a.do_min < a.do_max:
+        raise _err(source, "apf.do_min", f"must be less than apf.do_max = {a.do_max:g}", a.do_min)
+
+    # MuJoCo
+    mj = s.mujoco
+    if mj.realization not in REALIZATIONS:
+        names = ", ".join(repr(x) for x in REALIZATIONS)
+        raise _err(
+            source,
+            "mujoco.realization",
+            f"must be one of {names}{_did_you_mean(mj.realization, REALIZATIONS)}",
+            mj.realization,
+        )
+    ratio = mj.control_period / mj.timestep
+    if (
+        not (math.isfinite(ratio) and ratio >= 1 - _PERIOD_RTOL)
+        or abs(ratio - round(ratio)) > _PERIOD_RTOL * ratio
+    ):
+        raise _err(
+            source,
+            "mujoco.control_period",
+            f"must be an integer multiple of mujoco.timestep = {mj.timestep:g} (ratio {ratio:.12g})",
+            mj.control_period,
+        )
+
+    # Uncertainty: amplitude and kind go together, one row of 3 per vehicle
+    u = s.uncertainty
+    if bool(u.amplitude) != bool(u.kind):
+        given, missing = ("amplitude", "kind") if u.amplitude else ("kind", "amplitude")
+        raise _err(
+            source,
+            f"uncertainty.{missing}",
+            f"must be given with uncertainty.{given} (both empty = no disturbance)",
+            getattr(u, missing),
+        )
+    for name in ("amplitude", "kind"):
+        rows = getattr(u, name)
+        if rows and len(rows) != n:
+            raise _err(
+                source,
+                f"uncertainty.{name}",
+                f"needs one row of 3 per vehicle ({n} rows), {len(rows)} rows given",
+                rows,
+            )
+    for i, row in enumerate(u.kind):
+        for c, k in enumerate(row):
+            if k not in DISTURBANCE_KINDS:
+                names = ", ".join(repr(x) for x in DISTURBANCE_KINDS)
+                raise _err(
+                    source,
+                    f"uncertainty.kind[{i}][{c}]",
+                    f"must be one of {names}{_did_you_mean(k, DISTURBANCE_KINDS)}",
+                    k,
+                )
+
+
+def _check_geometry(s: Scenario, source: str) -> None:
+    """Feasibility of the initial state and the safety relations of Eq. 4."""
+    rv = s.vehicle.envelope_radius
+    a = s.apf
+    # Eq. 4: 2 R_v < d_min and R_v + R_o < do_min
+    if not 2 * rv < a.d_min:
+        raise _err(
+            source,
+            "vehicle.envelope_radius",
+            f"2 * envelope_radius = {2 * rv:g} must be < apf.d_min = {a.d_min:g} (Eq. 4)",
+            rv,
+        )
+    for k, o in enumerate(s.obstacles):
+        if not rv + o.radius < a.do_min:
+            raise _err(
+                source,
+                f"obstacles[{k}].radius",
+                f"vehicle.envelope_radius + radius = {rv + o.radius:g} must be < apf.do_min = {a.do_min:g} "
+                "(Eq. 4)",
+                o.radius,
+            )
+
+    poses = s.vehicles.poses
+    n = len(poses)
+    # Every pair: envelopes must not touch
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = math.hypot(poses[i][0] - poses[j][0], poses[i][1] - poses[j][1])
+            if not d > 2 * rv:
+                raise _err(
+                    source,
+                    "vehicles.poses",
+                    f"vehicles.poses[{i}] and vehicles.poses[{j}] start {d:.4g} m apart; their envelopes touch "
+                    f"(must be > 2 * vehicle.envelope_radius = {2 * rv:g})",
+                    [list(poses[i]), list(poses[j])],
+                )
+    # Every vehicle clear of every obstacle
+    for i, p in enumerate(poses):
+        for k, o in enumerate(s.obstacles):
+            d = math.hypot(p[0] - o.center[0], p[1] - o.center[1])
+            if not d > o.radius + rv:
+                raise _err(
+                    source,
+                    f"vehicles.poses[{i}]",
+                    f"starts {d:.4g} m from the centre of obstacles[{k}], inside or touching it "
+                    f"(must be > obstacles[{k}].radius + vehicle.envelope_radius = {o.radius + rv:g})",
+                    list(p),
+                )
+    # Ring distances inside the barrier (Eq. 17: ξ = arctanh((d - d_f)/ē) finite at t = 0)
+    df0 = reference_distance0(s.spacing)
+    eb = s.spacing.error_bound
+    for i in range(n):
+        j = (i + 1) % n
+        d = math.hypot(poses[i][0] - poses[j][0], poses[i][1] - poses[j][1])
+        if not abs(d - df0) < eb:
+            raise _err(
+                source,
+                "vehicles.poses",
+                f"adjacent vehicles.poses[{i}] and vehicles.poses[{j}] start {d:.4g} m apart: "
+                f"|d - d_f(0)| = {abs(d - df0):.4g} must be < spacing.error_bound = {eb:g} "
+                f"(d_f(0) = {df0:g}; the barrier arctanh((d - d_f)/error_bound) is infinite otherwise)",
+                [list(poses[i]), list(poses[j])],
+            )
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Overrides
+# ----------------------------------------------------------------------------------------------------------
+
+
+def _parse_override_value(text: str) -> Any:
+    """A TOML value (``10``, ``2.5``, ``"x"``, ``[1, 2]``, ``inf``, ``true``), else the bare string."""
+    try:
+        parsed = tomllib.loads(f"v = {text}")
+    except tomllib.TOMLDecodeError:
+        return text
+    if set(parsed) != {"v"}:  # text smuggled in more keys ("1\nx = 2"): take it literally
+        return text
+    return parsed["v"]
+
+
+def _parse_override_path(key: str) -> list[tuple[str, list[int]]] | None:
+    """``obstacles[1].radius`` -> [("obstacles", [1]), ("radius", [])]; None if malformed."""
+    out: list[tuple[str, list[int]]] = []
+    for part in key.split("."):
+        name, _, rest = part.partition("[")
+        name = name.strip()
+        if not name:
+            return None
+        idx: list[int] = []
+        if rest:
+            rest = "[" + rest
+            while rest:
+                if not rest.startswith("[") or "]" not in rest:
+                    return None
+                inner, _, rest = rest[1:].partition("]")
+                try:
+                    idx.append(int(inner))
+                except ValueError:
+                    return None
+        out.append((name, idx))
+    return out
+
+
+def apply_overrides(data: dict, overrides: Sequence[str], source: str = "<overrides>") -> dict:
+    """Apply ``key.path=value`` overrides to a raw TOML tree; returns a new tree (``data`` is untouched).
+
+    ``value`` is read as a TOML value, or as a bare string when it is not one (``control.controller=lqr``).
+    Paths follow the schema: ``control.k_beta``, ``obstacles[1].radius``, ``vehicles.poses[2]``.  Unknown
+    keys fail with a did-you-mean naming the override; the values are validated later, like the file's.
+    """
+    tree = copy.deepcopy(data)
+    for ov in overrides:
+        if not isinstance(ov, str) or "=" not in ov:
+            raise ScenarioError(
+                f"override {_show(ov)} is not of the form key.path=value (e.g. control.k_beta=10)",
+                path=source,
+                value=ov,
+            )
+        key, _, text = ov.partition("=")
+        key = key.strip()
+        parts = _parse_override_path(key)
+        if parts is None:
+            raise ScenarioError(
+                f"override {ov!r}: malformed key path {key!r} (expected e.g. control.k_beta or "
+                "obstacles[1].radius)",
+                path=source,
+                field=key,
+                value=ov,
+            )
+        _set_path(tree, parts, _parse_override_value(text.strip()), ov, source)
+    return tree
+
+
+def _set_path(tree: dict, parts: list[tuple[str, list[int]]], value: Any, ov: str, source: str) -> None:
+    cls: Any = Scenario
+    node: Any = tree
+    prefix = ""
+
+    def fail(problem: str) -> ScenarioError:
+        return ScenarioError(f"override {ov!r}: {problem}", path=source, field=prefix or None, value=value)
+
+    for depth, (name, idx) in enumerate(parts):
+        last = depth == len(parts) - 1
+        if not (isinstance(cls, type) and dataclasses.is_dataclass(cls)):
+            raise fail(f"{prefix} is not a table, it has no key {name!r}")
+        fields = [f.name for f in dataclasses.fields(cls)]
+        if name not in fields:
+            base = f"{prefix}." if prefix else ""
+            raise fail(
+                f"unknown key {_join(prefix, name)}{_did_you_mean(name, fields, base)}; "
+                f"allowed keys{' in [' + prefix + ']' if prefix else ''}: {', '.join(fields)}"
+            )
+        tp = _is_optional(_hints(cls)[name])[1]
+        prefix = _join(prefix, name)
+        if not isinstance(node, dict):
+            raise fail(f"{prefix.rsplit('.', 1)[0]} is not a table in the scenario")
+        if last and not idx:
+            node[name] = value
+            return
+        if not idx:  # descend into a section, creating it when the file leaves it to the defaults
+            node = node.setdefault(name, {})
+            cls = tp
+            continue
+        container = node.get(name)
+        for level, i in enumerate(idx):
+            if typing.get_origin(tp) is not tuple:
+                raise fail(f"{prefix} is not an array, it cannot be indexed")
+            if not isinstance(container, list):
+                raise fail(f"{prefix} is not set in the scenario, so it cannot be indexed")
+            if not -len(container) <= i < len(container):
+                raise fail(f"index {prefix}[{i}] out of range ({prefix} has {len(container)} entries)")
+            args = typing.get_args(tp)
+            tp = args[0] if len(args) == 2 and args[1] is Ellipsis else args[min(i, len(args) - 1)]
+            tp = _is_optional(tp)[1]
+            prefix = f"{prefix}[{i}]"
+            if last and level == len(idx) - 1:
+                container[i] = value
+                return
+            if level < len(idx) - 1:
+                container = container[i]
+        node = container[idx[-1]]
+        cls = tp
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Public API
+# ----------------------------------------------------------------------------------------------------------
+
+
+def scenario_from_dict(data: dict, source: str = "<dict>") -> Scenario:
+    """Validate a raw tree (as ``tomllib`` returns it) and build the Scenario.
+
+    Raises ScenarioError naming ``source``, the dotted field path and the offending value.
+    """
+    s = _convert_dataclass(Scenario, data, "", source)
+    if not s.name.strip():
+        raise _err(source, "name", "must not be empty", s.name)
+    _check_sections(s, source)
+    _check_geometry(s, source)
+    return s
+
+
+def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
+    """Read a scenario TOML file, apply dotted ``overrides`` (``"control.k_beta=10"``) and validate."""
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError("scenario file not found", path=source) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"cannot read scenario file: {exc}", path=source) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"invalid TOML: {exc}", path=source) from None
+    data = apply_overrides(data, overrides, source)
+    try:
+        return scenario_from_dict(data, source)
+    except ScenarioError as exc:
+        culprit = _override_for(exc.field, overrides)
+        if culprit is None:
+            raise
+        message = str(exc).removeprefix(f"{source}: ")
+        raise ScenarioError(
+            f"{message} (set by override {culprit!r})", path=source, field=exc.field, value=exc.value
+        ) from None
+
+
+def _override_for(fpath: str | None, overrides: Sequence[str]) -> str | None:
+    """The last override that set ``fpath`` or a table/array containing it, if any."""
+    if not fpath:
+        return None
+    for ov in reversed(overrides):
+        key = "".join(ov.partition("=")[0].split())
+        if fpath == key or fpath.startswith((key + ".", key + "[")):
+            return ov
+    return None
+
+
+def _to_plain(value: Any) -> Any:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {
+            f.name: _to_plain(getattr(value, f.name))
+            for f in dataclasses.fields(value)
+            if getattr(value, f.name) is not None  # TOML has no null; None fields default to None
+        }
+    if isinstance(value, (tuple, list)):
+        return [_to_plain(v) for v in value]
+    return value
+
+
+def scenario_to_dict(s: Scenario) -> dict:
+    """Every field of ``s`` as a plain tree (tables, arrays, numbers, strings; ``None`` fields left out),
+    so that ``scenario_from_dict(scenario_to_dict(s)) == s``.  ``math.inf`` stays a float."""
+    return _to_plain(s)
+
+
+def scenario_hash(s: Scenario) -> str:
+    """sha256 (hex) of the canonical JSON of ``scenario_to_dict(s)``: sorted keys, no whitespace, floats
+    by ``repr`` (inf as ``Infinity``).  Equal scenarios hash equal whatever defaults the file spelled out."""
+    text = json.dumps(scenario_to_dict(s), sort_keys=True, separators=(",", ":"), allow_nan=True)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
