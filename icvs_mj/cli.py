@@ -52,10 +52,92 @@ def cmd_run(args) -> int:
     return 0
 
 
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {n}")
+    return n
+
+
+def _add_scan(sub):
+    p = sub.add_parser("scan", help="run a 1- or 2-parameter grid of a scenario in parallel and tabulate a metric")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--param", dest="params", action="append", required=True, metavar="KEY.PATH=LO:HI:N",
+                   help="a scanned field: LO:HI:N evenly spaced values or a comma list a,b,c, e.g. "
+                        "--param control.Kp=5:40:6 (give 1 or 2; rows = first, columns = second)")
+    p.add_argument("--plant", default="analytic", help="analytic (default) or mujoco")
+    p.add_argument("--controller", default=None, help="arc, lqr or nominal (default: the scenario's)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
+                   help="override a scenario field for every point, e.g. --set simulation.horizon=20")
+    p.add_argument("--metric", default="W_d", help="metric to tabulate and plot (default W_d, Eq. 73)")
+    p.add_argument("--out", default=None, help="output folder (default runs/scan-<scenario>-<plant>)")
+    p.add_argument("--cache", default=None, metavar="DIR", help="run cache folder (default OUT/.icvs-cache)")
+    p.add_argument("--retry-failed", action="store_true", help="simulate cached failed runs again")
+    p.add_argument("--workers", type=_positive_int, default=None,
+                   help="worker processes (default: every core); ignored with --dask")
+    p.add_argument("--dask", default=None, metavar="ADDRESS",
+                   help="run on a dask.distributed scheduler, e.g. tcp://10.0.0.5:8786 (pip install icvs-mj[dask])")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-figure", action="store_true", help="do not write scan.png")
+    p.set_defaults(func=cmd_scan)
+
+
+def cmd_scan(args) -> int:
+    from .sweep import make_executor, scan
+
+    out = Path(args.out) if args.out else Path("runs") / f"scan-{Path(args.scenario).stem}-{args.plant}"
+    executor = make_executor(args.dask) if args.dask else None
+    try:
+        res = scan(args.scenario, args.params, plant=args.plant, controller=args.controller,
+                   base_overrides=args.overrides, out=out, metric=args.metric, executor=executor,
+                   workers=args.workers, cache_dir=args.cache, progress=not args.no_progress,
+                   retry_failed=args.retry_failed, figure=not args.no_figure)
+    finally:
+        if executor is not None:
+            executor.shutdown(wait=False, cancel_futures=True)
+    print(res.table())
+    print()
+    print(f"{len(res.records)} points: {res.n_simulated} simulated, {res.n_cached} from the cache "
+          f"({res.cache_dir}), {res.n_failed} failed; {res.wall_time_s:.1f} s")
+    print(f"outputs in {out}: {', '.join(p.name for p in res.files.values())}")
+    return 0
+
+
+def _add_scene(sub):
+    p = sub.add_parser("scene", help="write the composed MuJoCo scene of a scenario as one MJCF file")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("-o", "--out", default="scene.xml", help="MJCF file to write (default scene.xml)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
+    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    p.set_defaults(func=cmd_scene)
+
+
+def cmd_scene(args) -> int:
+    from .errors import OutputExistsError
+    from .plants.mujoco import MuJoCoPlant
+    from .scenario import load_scenario
+    from .scene import write_scene_xml
+
+    scenario = load_scenario(args.scenario, args.overrides)
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise OutputExistsError(f"{out} exists; pass --force to overwrite it")
+    plant = MuJoCoPlant(scenario)
+    write_scene_xml(plant.spec, out)
+    print(f"wrote {out}: {scenario.n_vehicles} vehicles, {len(scenario.obstacles)} obstacles "
+          f"(open it with `python -m mujoco.viewer --mjcf={out}`)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="icvs-mj", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     _add_run(sub)
+    _add_scan(sub)
+    _add_scene(sub)
     return parser
 
 

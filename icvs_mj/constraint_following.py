@@ -33,7 +33,7 @@ from .reference import ReferenceCurve, attraction_point
 from .scenario import Scenario
 from .spacing import PROFILES, reference_distance
 
-WORK_ROWS = 32
+WORK_ROWS = 34
 CONTROLLERS = {"nominal": 0, "arc": 1, "lqr": 2}
 
 # Layout of the float parameter vector handed to the compiled kernel (one place, named).
@@ -41,14 +41,14 @@ _PARAM_NAMES = (
     "m", "inertia", "ell", "sign23",
     "k_a", "k_v", "k_v_bar", "d_min", "d_max", "k_o", "do_min", "do_max",
     "lambda_a", "P", "k_beta", "k1", "k2", "eps_omega", "Kp", "Kd", "kappa", "K_L",
-    "robust_gain_cap", "heading_offset",
+    "robust_gain_cap", "heading_offset", "coupling", "lateral_offset",
     "ebar", "sp_value", "sp_amplitude", "sp_frequency", "sp_rate", "eta_max",
     "ref_speed", "ref_length", "ref_ds",
 )
 _I = {name: k for k, name in enumerate(_PARAM_NAMES)}
 (_M, _INERTIA, _ELL, _SIGN23, _KA, _KV, _KVB, _DMIN, _DMAX, _KO, _DOMIN, _DOMAX, _LAMBDA, _P, _KBETA,
- _K1, _K2, _EPS, _KP, _KD, _KAPPA, _KL, _CAP, _F0, _EBAR, _SPV, _SPA, _SPF, _SPR, _ETAMAX, _RSPEED, _RLEN,
- _RDS) = range(len(_PARAM_NAMES))
+ _K1, _K2, _EPS, _KP, _KD, _KAPPA, _KL, _CAP, _F0, _COUPLING, _LAT, _EBAR, _SPV, _SPA, _SPF, _SPR, _ETAMAX,
+ _RSPEED, _RLEN, _RDS) = range(len(_PARAM_NAMES))
 
 
 @njit(cache=True, inline="always")
@@ -68,9 +68,10 @@ def control_kernel(t, q, qd, alpha, prm, kinds, obstacles, ref_xs, ref_dxs, ref_
     n = q.shape[0]
     ctrl = kinds[0]
     sp_kind = kinds[1]
+    heading_nullspace = kinds[2] != 0
     m = prm[_M]
     inertia = prm[_INERTIA]
-    ell = prm[_ELL]
+    ell = prm[_ELL] * prm[_COUPLING]
     sg = prm[_SIGN23]
 
     pax, pay, pavx, pavy = attraction_point(t, prm[_RSPEED], prm[_RLEN], prm[_RDS], ref_xs, ref_dxs,
@@ -92,13 +93,19 @@ def control_kernel(t, q, qd, alpha, prm, kinds, obstacles, ref_xs, ref_dxs, ref_
     gamma_p = work[10:12].T
     nu = work[12:14].T
     nvec = work[14:17].T  # C̄ q̇ per vehicle
+    ks_all = work[32]  # heading-acceleration feedback of τ_s per vehicle: M̄⁻¹τ_s = -ks e3
+    kr_all = work[33]  # ... and of τ_r (ARC) or τ_L (LQR)
+    lat = prm[_LAT]
     for i in range(n):
         psi = q[i, 2]
         pa_i, pad_i = desired_heading(f[i, 0], f[i, 1], fd[i, 0], fd[i, 1], psi, qd[i, 2], prm[_F0])
         psi_a[i] = pa_i
         b, b_a, bet = heading_constraint(psi, qd[i, 2], pa_i, pad_i, prm[_LAMBDA])
         beta[i] = bet
-        n1, n2, n3 = velocity_terms(m, ell, psi, qd[i, 0], qd[i, 1], qd[i, 2])
+        if prm[_COUPLING] != 0.0:
+            n1, n2, n3 = velocity_terms(m, ell, psi, qd[i, 0], qd[i, 1], qd[i, 2])
+        else:
+            n1, n2, n3 = 0.0, 0.0, 0.0
         nvec[i, 0] = n1
         nvec[i, 1] = n2
         nvec[i, 2] = n3
@@ -109,10 +116,40 @@ def control_kernel(t, q, qd, alpha, prm, kinds, obstacles, ref_xs, ref_dxs, ref_
         gamma_p[i, 0] = a1 - w1 / m * (b_a - a3)
         gamma_p[i, 1] = a2 - w2 / m * (b_a - a3)
         work[17, i] = b_a  # Γ_ψ
-        # ν of Eq. 31: drive the translational velocity toward the guidance vector
-        nu[i, 0] = -prm[_LAMBDA] * (pd[i, 0] - f[i, 0])
-        nu[i, 1] = -prm[_LAMBDA] * (pd[i, 1] - f[i, 1])
         work[18, i] = pad_i  # ψ̇^a, for τ_L
+        # β feedback of τ_s (Eq. 34) and τ_r (Eqs. 40-43) or τ_L (Eq. 70), as heading accelerations
+        ks = 0.0
+        kr = 0.0
+        alpha_dot[i] = 0.0
+        if ctrl == 1:  # ARC
+            ks = prm[_KBETA] * bet / prm[_P]
+            v2 = qd[i, 0] * qd[i, 0] + qd[i, 1] * qd[i, 1] + qd[i, 2] * qd[i, 2]
+            Pi = (math.sqrt(v2) + 1.0) ** 2
+            om = smoothing_factor(Pi, prm[_EPS])
+            gain = om * (alpha[i] * Pi) ** 2
+            if gain > prm[_CAP]:
+                gain = prm[_CAP]
+            kr = bet / prm[_P] * gain
+            alpha_dot[i] = prm[_K1] * Pi * om * abs(bet) - prm[_K2] * alpha[i]
+        elif ctrl == 2:  # LQR comparison
+            ks = prm[_KBETA] * bet / prm[_P]
+            kr = prm[_KAPPA] * prm[_KL] * (qd[i, 2] - pad_i)
+        ks_all[i] = ks
+        kr_all[i] = kr
+        # ν of Eq. 31: drive the translational velocity toward the guidance vector
+        nx = -prm[_LAMBDA] * (pd[i, 0] - f[i, 0])
+        ny = -prm[_LAMBDA] * (pd[i, 1] - f[i, 1])
+        if heading_nullspace:
+            # the control point c = p + L h moves laterally by L ψ̈ + v ψ̇ (v = h·ċ): ask for the lateral
+            # acceleration that realises the commanded ψ̈ = b_a - ks - kr, keep ν's forward component
+            c = math.cos(psi)
+            s = math.sin(psi)
+            fwd = c * nx + s * ny
+            a_lat = lat * (b_a - ks - kr) + (c * pd[i, 0] + s * pd[i, 1]) * qd[i, 2]
+            nx = fwd * c - a_lat * s
+            ny = fwd * s + a_lat * c
+        nu[i, 0] = nx
+        nu[i, 1] = ny
 
     u = work[0:2].T
     ddot = work[2]
@@ -139,22 +176,8 @@ def control_kernel(t, q, qd, alpha, prm, kinds, obstacles, ref_xs, ref_dxs, ref_
         tau_g2[i, 2] = s3
         # M̄ Aᵀ(AAᵀ)⁻¹ = M̄ e3 = third column of M̄
         e1, e2, e3 = mass_multiply(m, inertia, ell, psi, sg, 0.0, 0.0, 1.0)
-        ks = 0.0
-        kr = 0.0
-        alpha_dot[i] = 0.0
-        if ctrl == 1:  # ARC: τ_s + τ_r with the adaptive law
-            ks = prm[_KBETA] * beta[i] / prm[_P]
-            v2 = qd[i, 0] * qd[i, 0] + qd[i, 1] * qd[i, 1] + qd[i, 2] * qd[i, 2]
-            Pi = (math.sqrt(v2) + 1.0) ** 2
-            om = smoothing_factor(Pi, prm[_EPS])
-            gain = om * (alpha[i] * Pi) ** 2
-            if gain > prm[_CAP]:
-                gain = prm[_CAP]
-            kr = beta[i] / prm[_P] * gain
-            alpha_dot[i] = prm[_K1] * Pi * om * abs(beta[i]) - prm[_K2] * alpha[i]
-        elif ctrl == 2:  # LQR comparison: τ_s + τ_L
-            ks = prm[_KBETA] * beta[i] / prm[_P]
-            kr = prm[_KAPPA] * prm[_KL] * (qd[i, 2] - work[18, i])
+        ks = ks_all[i]
+        kr = kr_all[i]
         tau_s[i, 0] = -ks * e1
         tau_s[i, 1] = -ks * e2
         tau_s[i, 2] = -ks * e3
@@ -189,12 +212,17 @@ class Controller:
 
     ``q``, ``qd``: (N, 3) generalized coordinates [x, y, ψ] and rates, ``alpha``: (N,) adaptive estimates.
     The nominal model is the scenario's vehicle (m̄, Ī, ℓ) with the scenario's model variant.
+
+    ``heading_lateral_offset`` L > 0 (not the paper's; set by the MuJoCo ``lookahead`` realization, which
+    hands the controller control points c = p + L h instead of axle points) pursues the heading task inside
+    the barrier's null space: ν's lateral component is replaced by the lateral acceleration of c,
+    L ψ̈_cmd + v ψ̇, that realises the commanded ψ̈_cmd = b_a - (τ_s and τ_r/τ_L feedback).
     """
 
     #: |η| at which the barrier is clamped (see ``barrier``); 1 - 1e-9 keeps ξ finite (|ξ| ≤ 10.7).
     eta_max = 1.0 - 1e-9
 
-    def __init__(self, scenario: Scenario, controller: str | None = None):
+    def __init__(self, scenario: Scenario, controller: str | None = None, *, heading_lateral_offset: float = 0.0):
         self.scenario = scenario
         c = scenario.control
         name = controller or c.controller
@@ -206,8 +234,10 @@ class Controller:
         self.reference = ReferenceCurve.from_points(ref.points, degree=ref.degree, speed=ref.speed,
                                                     traverse_time=ref.traverse_time)
         v, a, sp = scenario.vehicle, scenario.apf, scenario.spacing
+        sign23, coupling = VARIANTS[scenario.model.variant]
         values = dict(
-            m=v.mass, inertia=v.inertia, ell=v.com_offset, sign23=VARIANTS[scenario.model.variant],
+            m=v.mass, inertia=v.inertia, ell=v.com_offset, sign23=sign23, coupling=coupling,
+            lateral_offset=heading_lateral_offset,
             k_a=a.k_a, k_v=a.k_v, k_v_bar=a.k_v_bar, d_min=a.d_min, d_max=a.d_max, k_o=a.k_o,
             do_min=a.do_min, do_max=a.do_max,
             lambda_a=c.lambda_a, P=c.P, k_beta=c.k_beta, k1=c.k1, k2=c.k2, eps_omega=c.eps_omega, Kp=c.Kp,
@@ -218,7 +248,8 @@ class Controller:
             ref_speed=self.reference.speed, ref_length=self.reference.length, ref_ds=self.reference.ds,
         )
         self.params = np.array([values[k] for k in _PARAM_NAMES], dtype=float)
-        self.kinds = np.array([CONTROLLERS[name], PROFILES[sp.profile]], dtype=np.int64)
+        self.kinds = np.array([CONTROLLERS[name], PROFILES[sp.profile], int(heading_lateral_offset > 0)],
+                              dtype=np.int64)
         self.obstacles = np.ascontiguousarray(scenario.obstacle_centers())
         self._work = np.zeros((WORK_ROWS, self.n))
         self.adaptive = name == "arc"

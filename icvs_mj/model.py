@@ -4,7 +4,9 @@
 
 Variants of M (PAPER-NOTES): ``paper`` is Eq. 65 as printed (M13 = mℓ sin ψ, M23 = +mℓ cos ψ); ``rigid``
 corrects the sign of M23 = M32 = -mℓ cos ψ, which makes M the exact mass matrix of a rigid body whose
-centre of mass sits ℓ behind the reference point.  C q̇ (Eqs. 66-67) is the same in both.
+centre of mass sits ℓ behind the reference point.  C q̇ (Eqs. 66-67) is the same in both.  ``point`` is not
+the paper's: M = diag(m, m, I), C q̇ = 0, a point mass with an independent heading, used as the nominal
+model of a control point whose true dynamics a realization step handles (see ``realization``).
 
 Every function is per vehicle and closed form (3x3 blocks): M is inverted through its Schur complement
 D = I - mℓ² (> 0 whenever I > mℓ², which the scenario loader checks).
@@ -17,7 +19,8 @@ import math
 import numpy as np
 from numba import njit
 
-VARIANTS = {"paper": 1.0, "rigid": -1.0}  # the sign of M23 = M32 relative to +mℓ cos ψ
+#: variant -> (sign of M23 = M32 relative to +mℓ cos ψ, whether the COM offset ℓ and C q̇ enter at all)
+VARIANTS = {"paper": (1.0, 1.0), "rigid": (-1.0, 1.0), "point": (1.0, 0.0)}
 
 
 @njit(cache=True, inline="always")
@@ -119,10 +122,13 @@ def disturbance(t: float, frequency: float, amplitude: np.ndarray, is_cos: np.nd
 
 @njit(cache=True)
 def reduced_accelerations(q: np.ndarray, qd: np.ndarray, tau: np.ndarray, m: float, inertia: float,
-                          ell: float, sign23: float, extra: np.ndarray, out: np.ndarray):
-    """q̈ = M⁻¹(τ + Ω - C q̇) for every vehicle (Eq. 23); ``extra`` is Ω (N, 3) (zeros for none)."""
+                          ell: float, sign23: float, coupling: float, extra: np.ndarray, out: np.ndarray):
+    """q̈ = M⁻¹(τ + Ω - C q̇) for every vehicle (Eq. 23); ``extra`` is Ω (N, 3) (zeros for none).
+    ``coupling`` = 0 selects the ``point`` variant (ℓ and C q̇ dropped)."""
+    ell = ell * coupling
     for i in range(q.shape[0]):
         n1, n2, n3 = velocity_terms(m, ell, q[i, 2], qd[i, 0], qd[i, 1], qd[i, 2])
+        n1, n2, n3 = n1 * coupling, n2 * coupling, n3 * coupling
         a1, a2, a3 = mass_solve(m, inertia, ell, q[i, 2], sign23,
                                 tau[i, 0] + extra[i, 0] - n1, tau[i, 1] + extra[i, 1] - n2,
                                 tau[i, 2] + extra[i, 2] - n3)

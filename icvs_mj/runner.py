@@ -17,7 +17,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .constraint_following import Controller
 from .errors import OutputExistsError
 from .metrics import compute_metrics
 from .plants import get_plant
@@ -79,10 +78,10 @@ class RunOutput:
 
 def simulate(scenario: Scenario, plant: str = "analytic", controller: str | None = None) -> RunResult:
     """Run ``scenario`` on ``plant`` with ``controller`` (default: the scenario's) and return the result."""
-    plant_cls = get_plant(plant)
-    ctrl = Controller(scenario, controller)
+    the_plant = get_plant(plant)(scenario)
+    ctrl = the_plant.make_controller(controller)
     start = time.perf_counter()
-    result = plant_cls(scenario).run(ctrl)
+    result = the_plant.run(ctrl)
     result.meta["wall_time_s"] = time.perf_counter() - start
     return result
 

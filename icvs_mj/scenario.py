@@ -132,9 +132,10 @@ class Control:
 
 @dataclass(frozen=True)
 class Model:
-    """Reduced dynamics variant (Eqs. 65-67): ``paper`` as printed, ``rigid`` with M23 = M32 = -mℓ cos ψ."""
+    """Reduced dynamics variant (Eqs. 65-67): ``paper`` as printed, ``rigid`` with M23 = M32 = -mℓ cos ψ,
+    ``point`` (not the paper's) M = diag(m, m, I) with C q̇ = 0."""
 
-    variant: Literal["paper", "rigid"] = "paper"
+    variant: Literal["paper", "rigid", "point"] = "paper"
 
 
 @dataclass(frozen=True)
@@ -177,8 +178,13 @@ class MuJoCo:
     integrator: Literal["implicitfast", "euler", "rk4"] = "implicitfast"
     floor_friction: float = 1.0  # tire-floor sliding friction coefficient
     torque_limit: float = 20.0  # |u| per wheel, N m
-    realization: str = "lookahead"
-    lookahead: float = 0.3  # L, m (look-ahead realization)
+    realization: str = "lookahead"  # how τ becomes wheel torques: see icvs_mj.realization
+    lookahead: float = 0.3  # L, m: control point ahead of the axle (lookahead realization)
+    robust_gain_cap: float = 50.0  # cap on ω(αΠ)² the lookahead realization applies (a 1 kHz loop)
+    heading_offset: float = 0.5  # f0, m/s, regularising ψ^a where |f| -> 0 (lookahead realization)
+    saturation: Literal["yaw_priority", "clip"] = "yaw_priority"  # wheel-torque limiting
+    settle_time: float = 0.2  # s of zero torque before t = 0 so the contacts reach equilibrium
+    stop_on_collision: bool = True  # end the run at the first vehicle-vehicle or vehicle-obstacle contact
     output_dt: float = 0.01
 
 
@@ -229,13 +235,13 @@ class Scenario:
 
 #: Names ``mujoco.realization`` may take: how the controller's τ ∈ R^3 becomes two wheel torques.  The
 #: MuJoCo plant picks its implementation from this name; add a name here when you add one there.
-REALIZATIONS: tuple[str, ...] = ("paper", "nonholonomic", "lookahead")
+REALIZATIONS: tuple[str, ...] = ("paper", "lookahead")
 
 #: Disturbance shapes allowed in ``uncertainty.kind`` (Table 2).
 DISTURBANCE_KINDS: tuple[str, ...] = ("sin", "cos")
 
 #: Fields where an infinite value is meaningful ("no cap").  NaN is never accepted.
-_INF_ALLOWED: frozenset[str] = frozenset({"control.robust_gain_cap"})
+_INF_ALLOWED: frozenset[str] = frozenset({"control.robust_gain_cap", "mujoco.robust_gain_cap"})
 
 
 @dataclass(frozen=True)
@@ -302,8 +308,10 @@ _BOUNDS: dict[type, dict[str, _Range]] = {
     },
     Simulation: {name: _GT0 for name in ("horizon", "rtol", "atol", "max_step", "output_dt")},
     MuJoCo: {
-        name: _GT0
-        for name in ("timestep", "control_period", "floor_friction", "torque_limit", "lookahead", "output_dt")
+        **{name: _GT0 for name in ("timestep", "control_period", "floor_friction", "torque_limit", "lookahead",
+                                   "output_dt", "robust_gain_cap")},
+        "heading_offset": _GE0,
+        "settle_time": _GE0,
     },
 }
 

@@ -210,7 +210,9 @@ def write_scene_xml(spec: mujoco.MjSpec, path) -> Path:
         xml = spec.to_xml()
     finally:
         spec.compiler.savecompiled = saved
-    path.write_text(xml)
+    from .result import atomic_write_text
+
+    atomic_write_text(path, xml)
     return path
 
 

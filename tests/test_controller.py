@@ -284,5 +284,6 @@ def test_wheel_map_realises_force_and_yaw_moment(paper_scenario):
         q = np.zeros((1, 3))
         tau = (input_matrix(v.wheel_radius, v.half_track, 0.0) @ np.array([1.0, 0.0]))[None, :]
         qdd = np.zeros((1, 3))
-        reduced_accelerations(q, np.zeros((1, 3)), tau, v.mass, v.inertia, v.com_offset, sign, np.zeros((1, 3)), qdd)
+        reduced_accelerations(q, np.zeros((1, 3)), tau, v.mass, v.inertia, v.com_offset, sign, 1.0, np.zeros((1, 3)),
+                              qdd)
         assert qdd[0, 2] > 0, variant

@@ -246,7 +246,7 @@ ERROR_CASES = [
     (
         "realization",
         _edit(("mujoco.realization", "lookahed")),
-        ["mujoco.realization", "'lookahed'", "did you mean 'lookahead'", "nonholonomic"],
+        ["mujoco.realization", "'lookahed'", "did you mean 'lookahead'", "'paper'"],
     ),
     # non-finite numbers
     ("nan", _edit(("control.k_beta", math.nan)), ["control.k_beta", "finite", "nan"]),
@@ -418,7 +418,9 @@ def test_missing_file(tmp_path):
 
 
 def test_realizations_registry():
-    assert REALIZATIONS == ("paper", "nonholonomic", "lookahead")
+    from icvs_mj.realization import REALIZATION_CLASSES
+
+    assert set(REALIZATIONS) == set(REALIZATION_CLASSES)
     for name in REALIZATIONS:
         assert load_scenario(PAPER, [f"mujoco.realization={name}"]).mujoco.realization == name
 

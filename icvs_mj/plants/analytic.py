@@ -30,17 +30,18 @@ from .base import CommandLog, Progress, assemble, base_meta, collision_events, s
 @njit(cache=True)
 def _rhs_kernel(t, y, n, prm, kinds, obstacles, ref_xs, ref_dxs, ref_c, ref_dc, plant, dist_amp, dist_cos,
                 work, cmd3, cmd1, fbuf, dy):
-    """dy/dt of the closed loop.  plant = [m̄, Ī, ℓ, sign23, mass_var, inertia_var, var_freq, dist_freq]."""
+    """dy/dt of the closed loop.  plant = [m̄, Ī, ℓ, sign23, coupling, mass_var, inertia_var, var_freq,
+    dist_freq]."""
     q = y[:3 * n].reshape((n, 3))
     qd = y[3 * n:6 * n].reshape((n, 3))
     alpha = y[6 * n:7 * n]
     control_kernel(t, q, qd, alpha, prm, kinds, obstacles, ref_xs, ref_dxs, ref_c, ref_dc, cmd3[0], cmd3[1],
                    cmd3[2], cmd3[3], cmd3[4], cmd1[0], cmd1[1], cmd1[2], fbuf, cmd1[3], cmd1[4], work)
-    km, ki = variation_factors(t, plant[4], plant[5], plant[6])
+    km, ki = variation_factors(t, plant[5], plant[6], plant[7])
     omega = cmd3[5]
-    disturbance(t, plant[7], dist_amp, dist_cos, omega)
+    disturbance(t, plant[8], dist_amp, dist_cos, omega)
     qdd = dy[3 * n:6 * n].reshape((n, 3))
-    reduced_accelerations(q, qd, cmd3[0], plant[0] * km, plant[1] * ki, plant[2], plant[3], omega, qdd)
+    reduced_accelerations(q, qd, cmd3[0], plant[0] * km, plant[1] * ki, plant[2], plant[3], plant[4], omega, qdd)
     dy[:3 * n] = y[3 * n:6 * n]
     dy[6 * n:7 * n] = cmd1[0]
     df = reference_distance(t, kinds[1], prm[_SPV], prm[_SPA], prm[_SPF], prm[_SPR])[0]
@@ -60,7 +61,8 @@ class AnalyticPlant:
         v, unc = scenario.vehicle, scenario.uncertainty
         from ..model import VARIANTS
 
-        self.plant = np.array([v.mass, v.inertia, v.com_offset, VARIANTS[scenario.model.variant],
+        sign23, coupling = VARIANTS[scenario.model.variant]
+        self.plant = np.array([v.mass, v.inertia, v.com_offset, sign23, coupling,
                                unc.mass_variation, unc.inertia_variation, unc.variation_frequency,
                                unc.disturbance_frequency])
         if unc.amplitude:
@@ -70,6 +72,10 @@ class AnalyticPlant:
             self.dist_amp = np.zeros((n, 3))
             self.dist_cos = np.zeros((n, 3), dtype=np.bool_)
         self.nfev = 0
+
+    def make_controller(self, controller: str | None = None) -> Controller:
+        """The paper's controller on the scenario as written."""
+        return Controller(self.scenario, controller)
 
     def rhs_function(self, controller: Controller):
         """The closed-loop right-hand side f(t, y) for solve_ivp (allocates only the returned dy)."""

@@ -23,7 +23,12 @@ Progress = Callable[[float], None]
 
 
 class Plant(Protocol):
+    """``Plant(scenario)``; ``make_controller(name)`` builds the controller as this plant runs it (the same
+    :class:`Controller` class, configured by the plant's realization); ``run(controller)`` simulates."""
+
     name: str
+
+    def make_controller(self, controller: str | None = None) -> Controller: ...
 
     def run(self, controller: Controller, *, progress: Progress | None = None) -> RunResult: ...
 

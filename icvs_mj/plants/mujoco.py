@@ -1,0 +1,381 @@
+"""The MuJoCo plant: contact-driven differential-drive vehicles running the paper's controller.
+
+The loop owns time.  Every control period (an integer number of physics steps) it
+
+1. reads each vehicle's planar pose q = [x, y, ψ] (axle midpoint; world yaw, unwrapped) and q̇ (world
+   velocity of the axle midpoint; world yaw rate), from qpos/qvel directly (``read_planar_state``);
+2. hands the controller the state its realization asks for (axle points, or look-ahead control points),
+   gets τ and its parts, and turns τ into wheel torques (``realization``);
+3. applies them, the Table 2 disturbances as world-frame forces at the axle midpoint plus yaw moments
+   (``xfrc_applied``, moved to the body's centre of mass), and the Eq. 69 mass and inertia variation by
+   scaling every body of each vehicle at run time (non-simple bodies take it at once);
+4. integrates the adaptive estimates α at the control rate (explicit Euler) and the metric integrals
+   (trapezoid), then steps the physics.
+
+Failure is data: a non-finite state or torque, a MuJoCo warning (instability), a tipped chassis, a vehicle
+far from the swarm's guidance (divergence) or, with ``stop_on_collision``, a contact of two vehicle envelopes
+or of a vehicle envelope with an obstacle ends the run with an event; an adjacent distance leaving the
+paper's bounds (the barrier broken) is recorded as an event and the run goes on with the barrier clamped.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import mujoco
+import numpy as np
+from numba import njit
+
+from ..constraint_following import _RDS, _RLEN, _RSPEED, _SPA, _SPF, _SPR, _SPV, Controller, control_kernel
+from ..heading import wrap_angle
+from ..model import disturbance, variation_factors
+from ..realization import (accelerations_to_wheels, control_point_state, generalized_force_to_wheels,
+                           make_realization)
+from ..reference import attraction_point
+from ..spacing import reference_distance
+from ..result import Event, RunResult
+from ..scenario import Scenario
+from ..scene import SceneIndex, build_scene, compile_scene
+from ..vehicle import NonholonomicVehicle
+from .base import CommandLog, Progress, assemble, base_meta, samples
+
+TIP_COS = 0.5  # chassis z axis below 60° from vertical: tipped over
+DIVERGED_M = 60.0  # a vehicle this far from the attraction point has left the course
+
+
+@njit(cache=True)
+def read_planar_state(qpos, qvel, qadr, vadr, wdof, prev_yaw, q, qd, wheel_rate, pose, tilt):
+    """q, q̇ (N, 3) of every chassis from qpos/qvel; yaw unwrapped against ``prev_yaw`` (updated).
+    Also the wheel rates (N, 2), the full chassis pose [x, y, z, qw, qx, qy, qz] (N, 7) and the z component
+    of each chassis' z axis (tilt, N)."""
+    for i in range(q.shape[0]):
+        a = qadr[i]
+        v = vadr[i]
+        w, x, y, z = qpos[a + 3], qpos[a + 4], qpos[a + 5], qpos[a + 6]
+        yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        yaw = prev_yaw[i] + wrap_angle(yaw - prev_yaw[i])
+        prev_yaw[i] = yaw
+        q[i, 0] = qpos[a]
+        q[i, 1] = qpos[a + 1]
+        q[i, 2] = yaw
+        # world angular velocity = R ω_body; its z row of R is [2(xz - wy), 2(yz + wx), 1 - 2(x² + y²)]
+        r20 = 2.0 * (x * z - w * y)
+        r21 = 2.0 * (y * z + w * x)
+        r22 = 1.0 - 2.0 * (x * x + y * y)
+        qd[i, 0] = qvel[v]
+        qd[i, 1] = qvel[v + 1]
+        qd[i, 2] = r20 * qvel[v + 3] + r21 * qvel[v + 4] + r22 * qvel[v + 5]
+        wheel_rate[i, 0] = qvel[wdof[i, 0]]
+        wheel_rate[i, 1] = qvel[wdof[i, 1]]
+        for k in range(7):
+            pose[i, k] = qpos[a + k]
+        tilt[i] = r22
+
+
+@njit(cache=True)
+def apply_inputs(u, ctrl, act, q, omega, xfrc, chassis, com_ahead, body_ids, body_count, mass0, inertia0,
+                 body_mass, body_inertia, km, ki):
+    """Write wheel torques, disturbance wrenches (applied at the axle midpoint) and Eq. 69's scaling."""
+    n = q.shape[0]
+    for i in range(n):
+        ctrl[act[i, 0]] = u[i, 0]
+        ctrl[act[i, 1]] = u[i, 1]
+        b = chassis[i]
+        fx = omega[i, 0]
+        fy = omega[i, 1]
+        # a force at the axle = the same force at the COM plus the moment (p_axle - p_com) × F
+        rx = com_ahead * math.cos(q[i, 2])
+        ry = com_ahead * math.sin(q[i, 2])
+        xfrc[b, 0] = fx
+        xfrc[b, 1] = fy
+        xfrc[b, 5] = omega[i, 2] + rx * fy - ry * fx
+    for i in range(n):
+        for k in range(body_count[i]):
+            b = body_ids[i, k]
+            body_mass[b] = mass0[b] * km
+            for c in range(3):
+                body_inertia[b, c] = inertia0[b, c] * ki
+
+
+@njit(cache=True)
+def monitor(q, qd, u, tilt, pa, envelope, obstacles, obstacle_r, lo, hi, outside, left, status):
+    """Per control step safety checks.  status (out): [code, vehicle or pair i, j, value].  code 0 = fine,
+    1 non-finite, 2 tipped, 3 diverged, 4 vehicle contact, 5 obstacle contact.  ``outside`` (N,) holds the
+    distance of each ring pair that is outside (lo, hi) (0 when inside); ``left`` (N,) flags the pairs that
+    have just left.  Returns how many just left."""
+    n = q.shape[0]
+    status[0] = 0.0
+    for i in range(n):
+        for k in range(3):
+            if not (math.isfinite(q[i, k]) and math.isfinite(qd[i, k])):
+                status[0], status[1], status[3] = 1.0, i, q[i, k]
+                return 0
+        if not (math.isfinite(u[i, 0]) and math.isfinite(u[i, 1])):
+            status[0], status[1], status[3] = 1.0, i, u[i, 0]
+            return 0
+        if tilt[i] < TIP_COS:
+            status[0], status[1], status[3] = 2.0, i, tilt[i]
+            return 0
+        dx = q[i, 0] - pa[0]
+        dy = q[i, 1] - pa[1]
+        if dx * dx + dy * dy > DIVERGED_M * DIVERGED_M:
+            status[0], status[1], status[3] = 3.0, i, math.sqrt(dx * dx + dy * dy)
+            return 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = math.hypot(q[i, 0] - q[j, 0], q[i, 1] - q[j, 1])
+            if d <= 2.0 * envelope:
+                status[0], status[1], status[2], status[3] = 4.0, i, j, d
+                return 0
+        for k in range(obstacles.shape[0]):
+            d = math.hypot(q[i, 0] - obstacles[k, 0], q[i, 1] - obstacles[k, 1])
+            if d <= obstacle_r[k] + envelope:
+                status[0], status[1], status[2], status[3] = 5.0, i, k, d
+                return 0
+    count = 0
+    for k in range(n):
+        j = k + 1 if k + 1 < n else 0
+        d = math.hypot(q[k, 0] - q[j, 0], q[k, 1] - q[j, 1])
+        out = d <= lo or d >= hi
+        left[k] = out and outside[k] == 0.0
+        count += left[k]
+        outside[k] = d if out else 0.0
+    return count
+
+
+SLIP_SPEED_FLOOR = 0.1  # m/s: below it a slip ratio means nothing, so the ratio is taken against this speed
+
+
+@njit(cache=True)
+def slip(q, qd, wheel_rate, r, lw, wheel_slip, lateral):
+    """Longitudinal slip (rω - v_w)/max(|rω|, |v_w|, 0.1 m/s) of each wheel (v_w: ground speed of the wheel
+    centre along the heading) and the axle's lateral speed."""
+    for i in range(q.shape[0]):
+        c = math.cos(q[i, 2])
+        s = math.sin(q[i, 2])
+        v = c * qd[i, 0] + s * qd[i, 1]
+        lateral[i] = -s * qd[i, 0] + c * qd[i, 1]
+        for k in range(2):
+            vw = v + lw * qd[i, 2] if k == 0 else v - lw * qd[i, 2]  # L wheel at y = -ℓ^w
+            rw = r * wheel_rate[i, k]
+            den = max(abs(rw), abs(vw), SLIP_SPEED_FLOOR)
+            wheel_slip[i, k] = (rw - vw) / den
+
+
+@njit(cache=True)
+def control_step(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, qadr, vadr, wdof, act, chassis, com_ahead,
+                 body_ids, body_count, mass0, inertia0, prm, kinds, obstacles, ref_xs, ref_dxs, ref_c, ref_dc, work,
+                 real_kind, L, veh, limit, yaw_priority, unc, dist_amp, dist_cos, mon, obst_r, prev_yaw, q, qd, qc,
+                 qdc, wheel_rate, pose, tilt, u, omega, alpha, alpha_used, tau, tau_g1, tau_g2, tau_s, tau_r,
+                 alpha_dot, beta, psi_a, f, xi, d_adj, W, integrand, outside, left, status):
+    """One control period, everything but the physics: read the state, evaluate the controller on the
+    realization's control points, realise τ as wheel torques, check safety, accumulate the metric
+    integrals (trapezoid), advance α (explicit Euler) and write the inputs for the next physics steps.
+
+    mon = [R_v, ē, λ_a, dt, first]; unc = [mass_var, inertia_var, var_freq, dist_freq]; W, integrand (3, N):
+    Eq. 72 with ψ^a = atan2(f), the same against the controller's own ψ^a, and Eq. 73.  Returns the number
+    of clamped barrier pairs; status[0] != 0 asks the loop to stop (see ``monitor``), status[4] = pairs that
+    just left the barrier's bounds."""
+    n = q.shape[0]
+    read_planar_state(qpos, qvel, qadr, vadr, wdof, prev_yaw, q, qd, wheel_rate, pose, tilt)
+    control_point_state(q, qd, L, qc, qdc)
+    clamped = control_kernel(t, qc, qdc, alpha, prm, kinds, obstacles, ref_xs, ref_dxs, ref_c, ref_dc, tau,
+                             tau_g1, tau_g2, tau_s, tau_r, alpha_dot, beta, psi_a, f, xi, d_adj, work)
+    if real_kind == 0:
+        generalized_force_to_wheels(q, tau, veh[3], veh[4], limit, yaw_priority, u)
+    else:
+        accelerations_to_wheels(q, qd, tau, prm[0], L, veh, limit, yaw_priority, u)
+    pax, pay, _, _ = attraction_point(t, prm[_RSPEED], prm[_RLEN], prm[_RDS], ref_xs, ref_dxs, ref_c, ref_dc)
+    df = reference_distance(t, kinds[1], prm[_SPV], prm[_SPA], prm[_SPF], prm[_SPR])[0]
+    pa = work[20, :2]
+    pa[0] = pax
+    pa[1] = pay
+    rv, ebar, lam, dt = mon[0], mon[1], mon[2], mon[3]
+    status[4] = monitor(q, qd, u, tilt, pa, rv, obstacles, obst_r, df - ebar, df + ebar, outside, left, status)
+    for i in range(n):
+        j = i + 1 if i + 1 < n else 0
+        b72 = qd[i, 2] + lam * wrap_angle(q[i, 2] - math.atan2(f[i, 1], f[i, 0]))
+        dij = math.hypot(q[i, 0] - q[j, 0], q[i, 1] - q[j, 1])
+        cur0, cur1, cur2 = abs(b72), abs(beta[i]), abs(dij - df)
+        if mon[4] == 0.0:
+            W[0, i] += 0.5 * dt * (integrand[0, i] + cur0)
+            W[1, i] += 0.5 * dt * (integrand[1, i] + cur1)
+            W[2, i] += 0.5 * dt * (integrand[2, i] + cur2)
+        integrand[0, i], integrand[1, i], integrand[2, i] = cur0, cur1, cur2
+        alpha_used[i] = alpha[i]
+        if kinds[0] == 1:
+            alpha[i] += dt * alpha_dot[i]
+    mon[4] = 0.0
+    km, ki = variation_factors(t, unc[0], unc[1], unc[2])
+    disturbance(t, unc[3], dist_amp, dist_cos, omega)
+    apply_inputs(u, ctrl, act, q, omega, xfrc, chassis, com_ahead, body_ids, body_count, mass0, inertia0,
+                 body_mass, body_inertia, km, ki)
+    return clamped
+
+
+EVENT_KINDS = {1: "nonfinite", 2: "tipped", 3: "diverged", 4: "collision", 5: "collision"}
+
+
+class MuJoCoPlant:
+    """Runs the controller on MuJoCo contact physics (see the module docstring)."""
+
+    name = "mujoco"
+
+    def __init__(self, scenario: Scenario):
+        self.scenario = scenario
+        mj = scenario.mujoco
+        self.spec = build_scene(scenario.q0(), [(o.center, o.radius) for o in scenario.obstacles],
+                                timestep=mj.timestep, integrator=mj.integrator, floor_friction=mj.floor_friction,
+                                torque_limit=mj.torque_limit)
+        self.model = compile_scene(self.spec)
+        self.index = SceneIndex.from_model(self.model, scenario.n_vehicles)
+        self.vehicle = NonholonomicVehicle.from_model(self.model, self.index)
+        self.realization = make_realization(scenario, self.vehicle)
+
+    def make_controller(self, controller: str | None = None) -> Controller:
+        """The paper's controller, built from the scenario as this plant's realization configures it."""
+        return Controller(self.realization.controller_scenario(), controller,
+                          **self.realization.controller_options())
+
+    def run(self, controller: Controller, *, progress: Progress | None = None) -> RunResult:
+        s, mj = self.scenario, self.scenario.mujoco
+        m, idx, n = self.model, self.index, s.n_vehicles
+        d = mujoco.MjData(m)
+        real = self.realization
+        n_sub = int(round(mj.control_period / mj.timestep))
+        dt = n_sub * m.opt.timestep
+        n_steps = int(math.floor(s.simulation.horizon / dt + 1e-9))
+        stride = max(1, int(round(mj.output_dt / dt)))
+        K = len(samples(n_steps * dt, stride * dt)) + 1  # + a last sample where a run stops
+
+        # the vehicles settle on their contacts with zero torque, then time starts at 0 at rest
+        mujoco.mj_forward(m, d)
+        for _ in range(int(round(mj.settle_time / m.opt.timestep))):
+            mujoco.mj_step(m, d)
+        d.qvel[:] = 0.0
+        d.time = 0.0
+        mujoco.mj_forward(m, d)
+
+        qadr, vadr = np.asarray(idx.root_qpos), np.asarray(idx.root_dof)
+        wdof, act = np.asarray(idx.wheel_dof), np.asarray(idx.actuator)
+        chassis = np.asarray(idx.chassis_body)
+        body_count = np.array([len(b) for b in idx.vehicle_bodies])
+        body_ids = np.zeros((n, body_count.max()), dtype=np.int64)
+        for i, b in enumerate(idx.vehicle_bodies):
+            body_ids[i, :len(b)] = b
+        mass0, inertia0 = m.body_mass.copy(), m.body_inertia.copy()
+        com_ahead = -float(m.body_ipos[chassis[0], 0])  # the chassis' COM sits this far behind the axle
+        unc = s.uncertainty
+        dist_amp = np.array(unc.amplitude, dtype=float) if unc.amplitude else np.zeros((n, 3))
+        dist_cos = (np.array([[k == "cos" for k in row] for row in unc.kind], dtype=np.bool_) if unc.kind
+                    else np.zeros((n, 3), dtype=np.bool_))
+        obst, obst_r = s.obstacle_centers(), s.obstacle_radii()
+        rv = s.vehicle.envelope_radius
+        ebar, lam = s.spacing.error_bound, s.control.lambda_a
+
+        q, qd = np.zeros((n, 3)), np.zeros((n, 3))
+        qc, qdc = np.zeros((n, 3)), np.zeros((n, 3))
+        wheel_rate, pose, tilt = np.zeros((n, 2)), np.zeros((n, 7)), np.zeros(n)
+        prev_yaw = s.q0()[:, 2].copy()
+        u, omega = np.zeros((n, 2)), np.zeros((n, 3))
+        alpha, alpha_used = controller.alpha0(), np.zeros(n)
+        cmd = controller.new_command()
+        outside, left, status = np.zeros(n), np.zeros(n, dtype=np.bool_), np.zeros(5)
+        wslip, lat = np.zeros((n, 2)), np.zeros(n)
+        W, integrand = np.zeros((3, n)), np.zeros((3, n))
+        mon = np.array([rv, ebar, lam, dt, 1.0])
+        unc_p = np.array([unc.mass_variation, unc.inertia_variation, unc.variation_frequency,
+                          unc.disturbance_frequency])
+        real_kind = 0 if real.name == "paper" else 1
+        veh = np.array([self.vehicle.effective_mass, self.vehicle.effective_inertia,
+                        self.vehicle.mass * self.vehicle.com_offset, self.vehicle.wheel_radius,
+                        self.vehicle.half_track])
+        ref = controller.reference
+        wheel_qpos = np.asarray(idx.wheel_qpos)
+        args_scene = (qadr, vadr, wdof, act, chassis, com_ahead, body_ids, body_count, mass0, inertia0)
+        args_ctrl = (controller.params, controller.kinds, controller.obstacles, ref.xs, ref.dxs, ref.coeffs,
+                     ref.dcoeffs, controller._work)
+        args_real = (real_kind, real.offset, veh, real.limit, getattr(real, "yaw_priority", False), unc_p,
+                     dist_amp, dist_cos, mon, obst_r, prev_yaw, q, qd, qc, qdc, wheel_rate, pose, tilt, u, omega,
+                     alpha, alpha_used, cmd.tau, cmd.tau_g1, cmd.tau_g2, cmd.tau_s, cmd.tau_r, cmd.alpha_dot,
+                     cmd.beta, cmd.psi_a, cmd.f, cmd.xi, cmd.d_adj, W, integrand, outside, left, status)
+
+        log = CommandLog(K, n)
+        rec = {k: np.zeros((K,) + shp) for k, shp in (
+            ("t", ()), ("q", (n, 3)), ("qd", (n, 3)), ("alpha", (n,)), ("u", (n, 2)), ("wheel_slip", (n, 2)),
+            ("lateral_slip", (n,)), ("chassis_pose", (n, 7)), ("wheel_angle", (n, 2)), ("W_beta_cum", (n,)),
+            ("W_beta_ctrl_cum", (n,)), ("W_d_cum", (n,)))}
+        events: list[Event] = []
+        completed = True
+        clamp_reported = False
+        k_out = 0
+        start = time.perf_counter()
+        warn0 = d.warning.number.copy()
+        for step in range(n_steps + 1):
+            t = d.time
+            clamped = control_step(t, d.qpos, d.qvel, d.ctrl, d.xfrc_applied, m.body_mass, m.body_inertia,
+                                   *args_scene, *args_ctrl, *args_real)
+            code = int(status[0])
+            if status[4]:
+                df = controller.reference_distance(t)[0]
+                for kk in np.flatnonzero(left):
+                    pair = (int(kk), int((kk + 1) % n))
+                    events.append(Event(t, "barrier", f"ring pair {pair} left the barrier's bounds "
+                                        f"({df - ebar:g}, {df + ebar:g}) m: d = {outside[kk]:.3f} m",
+                                        pair=pair, value=float(outside[kk])))
+            if clamped and not clamp_reported:
+                clamp_reported = True
+                events.append(Event(t, "barrier_clamp", f"{clamped} barrier argument(s) of the controller reached "
+                                    "±η_max; the barrier is evaluated at the clamp while they stay there"))
+            if step % stride == 0 or code or step == n_steps:
+                log.store(k_out, cmd)
+                rec["t"][k_out] = t
+                for key, val in (("q", q), ("qd", qd), ("alpha", alpha_used), ("u", u), ("chassis_pose", pose),
+                                 ("W_beta_cum", W[0]), ("W_beta_ctrl_cum", W[1]), ("W_d_cum", W[2])):
+                    rec[key][k_out] = val
+                slip(q, qd, wheel_rate, self.vehicle.wheel_radius, self.vehicle.half_track, wslip, lat)
+                rec["wheel_slip"][k_out] = wslip
+                rec["lateral_slip"][k_out] = lat
+                rec["wheel_angle"][k_out] = d.qpos[wheel_qpos]
+                k_out += 1
+                warn = d.warning.number
+                if not code and (warn != warn0).any():
+                    names = [mujoco.mjtWarning(k).name for k in np.flatnonzero(warn != warn0)]
+                    events.append(Event(t, "instability", f"MuJoCo warning {', '.join(names)}: the physics became "
+                                        "unstable"))
+                    completed = False
+                    break
+                if progress:
+                    progress(step / max(1, n_steps))
+            if code:
+                i, j, val = int(status[1]), int(status[2]), float(status[3])
+                msg = {1: f"vehicle {i}: state or wheel torque became non-finite",
+                       2: f"vehicle {i} tipped over (chassis z axis at cos = {val:.3f})",
+                       3: f"vehicle {i} diverged: {val:.1f} m from the attraction point",
+                       4: f"vehicles {i} and {j} touch (centre distance {val:.3f} m <= 2 R_v = {2 * rv:g} m)",
+                       5: f"vehicle {i} touches obstacle {j} (centre distance {val:.3f} m <= R_o + R_v = "
+                          f"{obst_r[j] + rv if obst_r.size else 0:g} m)"}[code]
+                events.append(Event(t, EVENT_KINDS[code], msg, vehicle=i if code != 4 else None,
+                                    pair=(i, j) if code == 4 else None, value=val if math.isfinite(val) else None))
+                if code not in (4, 5) or mj.stop_on_collision:
+                    completed = False
+                    break
+                status[0] = 0.0
+            if step == n_steps:
+                break
+            mujoco.mj_step(m, d, nstep=n_sub)
+        wall = time.perf_counter() - start
+        # restore the model's masses (the plant may run again)
+        m.body_mass[:] = mass0
+        m.body_inertia[:] = inertia0
+        K = k_out
+        arrays = assemble(s, controller, rec["t"][:K], rec["q"][:K], rec["qd"][:K], rec["alpha"][:K],
+                          log.truncate(K), u=rec["u"][:K],
+                          extra={k: rec[k][:K] for k in ("wheel_slip", "lateral_slip", "chassis_pose", "wheel_angle",
+                                                          "W_beta_cum", "W_beta_ctrl_cum", "W_d_cum")})
+        meta = base_meta(s, self.name, controller)
+        meta.update(completed=bool(completed), realization=real.name, control_period=dt,
+                    physics_steps=int(round(d.time / m.opt.timestep)), loop_wall_time_s=wall,
+                    t_end=float(rec["t"][K - 1]) if K else 0.0)
+        return RunResult(arrays, meta, sorted(events, key=lambda e: e.time))

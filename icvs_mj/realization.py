@@ -1,0 +1,175 @@
+"""How the paper's generalized force τ ∈ ℝ³ becomes two wheel torques on a differential drive.
+
+The paper's reduced model is fully actuated: τ has a lateral force that no pair of wheel torques can make,
+and Eq. 68's pseudo-inverse keeps the forward force and the yaw moment and drops it.  A realization is the
+named bundle of choices that sits between the controller and the wheels (chosen by
+``mujoco.realization``):
+
+``paper``
+    Exactly the design card: the controller as in the paper on the axle point, u = T⁺τ (Eq. 68), no other
+    change; the motors' torque limit clips each wheel.  Expected to fail; the plant records how.
+
+``lookahead``
+    The controller's planar machinery (APF, ring barrier, μ*, ν) runs on control points c = p + L h a
+    distance L ahead of the axle, which a differential drive can accelerate in any planar direction:
+    ċ = v h + L ψ̇ h⊥, so c̈ ↦ (v̇, ψ̈) is invertible for L > 0.  Its named pieces:
+
+    * ``control_point_state``: the controller sees q_c = [c, ψ] and q̇_c = [ċ, ψ̇];
+    * nominal model ``point`` (M̄ = diag(m̄, m̄, Ī), C̄ = 0): the control point's real dynamics are handled
+      below, so the controller only chooses accelerations, c̈_cmd = τ_xy / m̄;
+    * heading in the barrier's null space (``Controller(heading_lateral_offset=L)``): the heading task,
+      with τ_s and τ_r (or τ_L), is pursued through c's lateral acceleration L ψ̈ + v ψ̇ in place of ν's
+      lateral part, so it can never push a ring distance across its barrier;
+    * margins: the axle points stay inside the paper's bounds when the control points stay inside bounds
+      tightened by the offset (|d_axle - d_c| ≤ 2L, |d_o,axle - d_o,c| ≤ L): ē - 2L, d̲ + 2L, d̲_o + L;
+    * the robust gain ω(αΠ)² capped at ``mujoco.robust_gain_cap`` (a 1 kHz sampled loop cannot hold an
+      unbounded gain) and ψ^a regularised with ``mujoco.heading_offset`` f0 where |f| → 0;
+    * ``accelerations_to_wheels``: c̈ → v̇ = h·c̈ + L ψ̇², ψ̈ = (h⊥·c̈ - v ψ̇)/L → (F, T_z) from the exact
+      rigid nonholonomic model (centre of mass behind the axle, wheel spin inertia; ``vehicle``) →
+      u = (r/2)(F ± T_z/ℓ^w), then ``saturate`` (yaw moment first, by default).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+from numba import njit
+
+from .errors import ScenarioError
+from .scenario import Scenario
+from .vehicle import NonholonomicVehicle
+
+
+@njit(cache=True)
+def control_point_state(q, qd, L, qc, qdc):
+    """q_c = [p + L h, ψ], q̇_c = [ṗ + L ψ̇ h⊥, ψ̇] for every vehicle (L = 0: the axle point itself)."""
+    for i in range(q.shape[0]):
+        c = math.cos(q[i, 2])
+        s = math.sin(q[i, 2])
+        qc[i, 0] = q[i, 0] + L * c
+        qc[i, 1] = q[i, 1] + L * s
+        qc[i, 2] = q[i, 2]
+        qdc[i, 0] = qd[i, 0] - L * qd[i, 2] * s
+        qdc[i, 1] = qd[i, 1] + L * qd[i, 2] * c
+        qdc[i, 2] = qd[i, 2]
+
+
+@njit(cache=True, inline="always")
+def saturate(uL, uR, limit, yaw_priority):
+    """Limit |u| ≤ limit per wheel.  Yaw priority keeps the differential (yaw) part and gives the common
+    (forward) part what is left; otherwise each wheel is clipped on its own."""
+    if not yaw_priority:
+        return min(max(uL, -limit), limit), min(max(uR, -limit), limit)
+    common = 0.5 * (uL + uR)
+    diff = 0.5 * (uL - uR)
+    diff = min(max(diff, -limit), limit)
+    room = limit - abs(diff)
+    common = min(max(common, -room), room)
+    return common + diff, common - diff
+
+
+@njit(cache=True)
+def accelerations_to_wheels(q, qd, tau, m_cmd, L, veh, limit, yaw_priority, u):
+    """Lookahead realization: c̈_cmd = τ_xy/m̄ → (v̇, ψ̈) → (F, T_z) → u.  veh = [m_eff, I_eff, mℓ, r, ℓ^w]
+    of the nonholonomic model."""
+    m_eff, i_eff, ml, r, lw = veh[0], veh[1], veh[2], veh[3], veh[4]
+    for i in range(q.shape[0]):
+        c = math.cos(q[i, 2])
+        s = math.sin(q[i, 2])
+        w = qd[i, 2]
+        v = c * qd[i, 0] + s * qd[i, 1]
+        ax = tau[i, 0] / m_cmd
+        ay = tau[i, 1] / m_cmd
+        vdot = c * ax + s * ay + L * w * w
+        wdot = (-s * ax + c * ay - v * w) / L
+        F = m_eff * vdot + ml * w * w
+        Tz = i_eff * wdot - ml * v * w
+        uL = 0.5 * r * (F + Tz / lw)
+        uR = 0.5 * r * (F - Tz / lw)
+        u[i, 0], u[i, 1] = saturate(uL, uR, limit, yaw_priority)
+
+
+@njit(cache=True)
+def generalized_force_to_wheels(q, tau, r, lw, limit, yaw_priority, u):
+    """Paper realization: u = T⁺ τ (Eq. 68), then the motor limit."""
+    for i in range(q.shape[0]):
+        F = math.cos(q[i, 2]) * tau[i, 0] + math.sin(q[i, 2]) * tau[i, 1]
+        uL = 0.5 * r * (F + tau[i, 2] / lw)
+        uR = 0.5 * r * (F - tau[i, 2] / lw)
+        u[i, 0], u[i, 1] = saturate(uL, uR, limit, yaw_priority)
+
+
+class PaperRealization:
+    """u = T⁺τ on the paper's controller (see the module docstring)."""
+
+    name = "paper"
+    offset = 0.0
+
+    def __init__(self, scenario: Scenario, vehicle: NonholonomicVehicle):
+        self.scenario = scenario
+        self.limit = scenario.mujoco.torque_limit
+        self.r, self.lw = vehicle.wheel_radius, vehicle.half_track
+
+    def controller_scenario(self) -> Scenario:
+        return self.scenario
+
+    def controller_options(self) -> dict:
+        return {}
+
+    def wheel_torques(self, q, qd, tau, u):
+        generalized_force_to_wheels(q, tau, self.r, self.lw, self.limit, False, u)
+
+
+class LookaheadRealization:
+    """The controller on look-ahead control points, realised with the exact nonholonomic model."""
+
+    name = "lookahead"
+
+    def __init__(self, scenario: Scenario, vehicle: NonholonomicVehicle):
+        mj = scenario.mujoco
+        self.scenario = scenario
+        self.offset = L = mj.lookahead
+        self.limit = mj.torque_limit
+        self.yaw_priority = mj.saturation == "yaw_priority"
+        self.veh = np.array([vehicle.effective_mass, vehicle.effective_inertia,
+                             vehicle.mass * vehicle.com_offset, vehicle.wheel_radius, vehicle.half_track])
+        sp, apf = scenario.spacing, scenario.apf
+        if sp.error_bound - 2 * L <= 0 or apf.d_min + 2 * L >= apf.d_max or apf.do_min + L >= apf.do_max:
+            raise ScenarioError(f"mujoco.lookahead: the offset L = {L} leaves no room for the tightened bounds "
+                                f"(ē - 2L = {sp.error_bound - 2 * L:g}, d̲ + 2L = {apf.d_min + 2 * L:g} vs "
+                                f"d̄ = {apf.d_max:g}, d̲_o + L = {apf.do_min + L:g} vs d̄_o = {apf.do_max:g})",
+                                field="mujoco.lookahead", value=L)
+
+    def controller_scenario(self) -> Scenario:
+        """The scenario the controller is built from: the paper's, with this realization's named pieces."""
+        s, L, mj = self.scenario, self.offset, self.scenario.mujoco
+        return dataclasses.replace(
+            s,
+            model=dataclasses.replace(s.model, variant="point"),
+            spacing=dataclasses.replace(s.spacing, error_bound=s.spacing.error_bound - 2 * L),
+            apf=dataclasses.replace(s.apf, d_min=s.apf.d_min + 2 * L, do_min=s.apf.do_min + L),
+            control=dataclasses.replace(s.control, robust_gain_cap=min(s.control.robust_gain_cap, mj.robust_gain_cap),
+                                        heading_offset=max(s.control.heading_offset, mj.heading_offset)),
+        )
+
+    def controller_options(self) -> dict:
+        return {"heading_lateral_offset": self.offset}
+
+    def wheel_torques(self, q, qd, tau, u):
+        accelerations_to_wheels(q, qd, tau, self.scenario.vehicle.mass, self.offset, self.veh, self.limit,
+                                self.yaw_priority, u)
+
+
+REALIZATION_CLASSES = {"paper": PaperRealization, "lookahead": LookaheadRealization}
+
+
+def make_realization(scenario: Scenario, vehicle: NonholonomicVehicle):
+    name = scenario.mujoco.realization
+    try:
+        cls = REALIZATION_CLASSES[name]
+    except KeyError:
+        raise ScenarioError(f"mujoco.realization: unknown realization {name!r}; choose one of "
+                            f"{sorted(REALIZATION_CLASSES)}", field="mujoco.realization", value=name) from None
+    return cls(scenario, vehicle)

@@ -1,0 +1,102 @@
+"""The paper's controller on MuJoCo contact physics: the course completed safely, and failure as data."""
+
+from __future__ import annotations
+
+import json
+
+import mujoco
+import numpy as np
+import pytest
+from conftest import SCENARIOS
+
+from icvs_mj.cli import main
+from icvs_mj.metrics import compute_metrics
+from icvs_mj.runner import simulate
+from icvs_mj.scenario import load_scenario
+
+
+@pytest.fixture(scope="module")
+def mujoco_runs(paper_scenario):
+    return {name: (r := simulate(paper_scenario, "mujoco", name), compute_metrics(r, paper_scenario))
+            for name in ("arc", "lqr")}
+
+
+@pytest.mark.parametrize("name", ["arc", "lqr"])
+def test_paper_course_completed_without_contact(mujoco_runs, paper_scenario, name):
+    r, m = mujoco_runs[name]
+    rv = paper_scenario.vehicle.envelope_radius
+    assert m["completed"] and m["t_end"] == pytest.approx(60.0, abs=1e-6)
+    assert r.meta["realization"] == "lookahead"
+    # no vehicle touches an obstacle or another vehicle
+    p = r.arrays["q"][:, :, :2]
+    for ob in paper_scenario.obstacles:
+        assert np.linalg.norm(p - np.asarray(ob.center), axis=-1).min() > ob.radius + rv
+    assert m["min_pair_distance"] > 2 * rv
+    # the summary states whether the paper's safety bounds held; with this realization they did
+    assert m["safety"] == {"obstacle_clearance_held": True, "pair_clearance_held": True,
+                           "adjacent_bounds_held": True}
+    assert m["min_obstacle_distance"] > paper_scenario.apf.do_min
+    assert 2.0 < m["adjacent_distance_min"] and m["adjacent_distance_max"] < 6.0
+    assert m["time_outside_barrier_bounds_s"] == 0.0 and m["barrier_events"] == []
+    assert all(np.isfinite(a).all() for a in r.arrays.values())
+    # contact physics: wheels roll (small slip while moving), the axle barely slides sideways
+    assert m["max_lateral_slip_speed"] < 0.5
+    assert m["max_wheel_torque"] <= paper_scenario.mujoco.torque_limit + 1e-9
+
+
+def test_arc_beats_lqr_on_mujoco(mujoco_runs):
+    arc, lqr = mujoco_runs["arc"][1], mujoco_runs["lqr"][1]
+    assert arc["W_beta_mean"] < lqr["W_beta_mean"]
+
+
+@pytest.mark.parametrize("name", ["arc", "lqr"])
+def test_paper_realization_fails_as_a_recorded_event(paper_scenario, name):
+    s = load_scenario(SCENARIOS / "paper.toml", ["mujoco.realization=paper"])
+    r = simulate(s, "mujoco", name)
+    m = compute_metrics(r, s)
+    assert not m["completed"] and m["t_end"] < 60.0
+    stops = [e for e in m["events"] if e["kind"] in ("collision", "tipped", "diverged", "nonfinite", "instability")]
+    assert stops, m["events"]
+    assert {"time", "kind", "message"} <= set(stops[-1])
+    assert "vehicle" in stops[-1] or "pair" in stops[-1]
+    assert all(np.isfinite(a).all() for a in r.arrays.values())
+    json.dumps(m, allow_nan=False)  # no NaN reaches metrics.json
+
+
+def test_barrier_break_is_recorded_and_bounded(paper_scenario):
+    """The paper realization under ARC pushes a ring pair out of (2, 6): an event with time, pair and
+    distance, the controller's barrier clamped, and every number finite."""
+    s = load_scenario(SCENARIOS / "paper.toml", ["mujoco.realization=paper"])
+    r = simulate(s, "mujoco", "arc")
+    m = compute_metrics(r, s)
+    breaks = m["barrier_events"]
+    assert breaks and all(set(e) >= {"time", "pair", "value"} for e in breaks)
+    assert any(e["value"] <= 2.0 or e["value"] >= 6.0 for e in breaks)
+    assert np.isfinite(r.arrays["xi"]).all() and np.abs(r.arrays["xi"]).max() < 11.0
+    assert m["time_outside_barrier_bounds_s"] > 0.0
+
+
+def test_six_vehicles_five_obstacles_compose_and_run():
+    s = load_scenario(SCENARIOS / "six_vehicles.toml", ["simulation.horizon=2"])
+    assert s.n_vehicles == 6 and len(s.obstacles) == 5
+    r = simulate(s, "mujoco", "arc")
+    assert r.meta["completed"] and r.arrays["q"].shape[1] == 6
+    assert all(np.isfinite(a).all() for a in r.arrays.values())
+
+
+def test_cli_mujoco_run_and_scene(tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = main(["run", str(SCENARIOS / "paper.toml"), "--plant", "mujoco", "--set", "simulation.horizon=1",
+               "--out", str(out), "--no-recording", "--no-figures"])
+    assert rc == 0
+    m = json.loads((out / "metrics.json").read_text())
+    for key in ("W_beta", "W_beta_mean", "W_d", "min_obstacle_distance", "min_pair_distance", "adjacent_distance_min",
+                "adjacent_distance_max", "completed", "events", "wall_time_s", "max_wheel_slip", "barrier_events"):
+        assert key in m, key
+    assert m["plant"] == "mujoco"
+    assert "max wheel slip" in capsys.readouterr().out
+    xml = tmp_path / "scene.xml"
+    assert main(["scene", str(SCENARIOS / "paper.toml"), "-o", str(xml)]) == 0
+    model = mujoco.MjModel.from_xml_path(str(xml))
+    assert model.nu == 8 and mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "obstacle2") >= 0
+    assert main(["scene", str(SCENARIOS / "paper.toml"), "-o", str(xml)]) == 2  # no silent overwrite
