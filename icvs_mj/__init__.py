@@ -7,6 +7,40 @@ and MuJoCo contact physics.
 
 __version__ = "0.1.0"
 
+
+def _numba_cache_dir() -> None:
+    """Key numba's on-disk cache by a hash of this package's whole source.
+
+    numba invalidates a cached function only when its *own* file changes, not when a function it calls from
+    another module does, so an edit or an upgrade could otherwise run stale compiled code.  A directory per
+    source hash makes every cached kernel consistent with the code beside it.  A NUMBA_CACHE_DIR set by the
+    user is respected.
+    """
+    import hashlib
+    import os
+    from pathlib import Path
+
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return
+    h = hashlib.sha256()
+    root = Path(__file__).resolve().parent
+    for path in sorted(root.rglob("*.py")):
+        h.update(path.relative_to(root).as_posix().encode())
+        h.update(path.read_bytes())
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "icvs_mj"
+    folder = base / f"numba-{h.hexdigest()[:16]}"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:  # read-only home: numba falls back to its own locations
+        return
+    os.environ["NUMBA_CACHE_DIR"] = str(folder)
+    import numba
+
+    numba.config.CACHE_DIR = str(folder)
+
+
+_numba_cache_dir()
+
 from .constraint_following import Command, Controller  # noqa: E402
 from .errors import ICVSError, ScenarioError  # noqa: E402
 from .result import Event, RunResult  # noqa: E402

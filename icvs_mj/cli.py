@@ -132,12 +132,35 @@ def cmd_scene(args) -> int:
     return 0
 
 
+def _add_bench(sub):
+    p = sub.add_parser("bench", help="measure physics, controller, closed-loop, integrator and recording speed")
+    p.add_argument("--json", default=None, metavar="FILE", help="also write the results as JSON (atomically)")
+    p.add_argument("--quick", action="store_true",
+                   help="short horizons, one repetition, controller for N = 4 and 8 only (seconds)")
+    p.add_argument("--repeat", type=_positive_int, default=3,
+                   help="repetitions of each measurement, medians reported (default 3; --quick uses 1)")
+    p.add_argument("--scenario", default=None, help="the paper scenario file (default scenarios/paper.toml)")
+    p.set_defaults(func=cmd_bench)
+
+
+def cmd_bench(args) -> int:
+    from .bench import format_table, run_bench, write_bench_json
+
+    res = run_bench(quick=args.quick, repeat=args.repeat, scenario=args.scenario,
+                    log=lambda msg: print(f"bench: {msg}", file=sys.stderr, flush=True))
+    print(format_table(res))
+    if args.json:
+        print(f"wrote {write_bench_json(args.json, res)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="icvs-mj", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     _add_run(sub)
     _add_scan(sub)
     _add_scene(sub)
+    _add_bench(sub)
     return parser
 
 

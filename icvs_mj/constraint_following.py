@@ -140,14 +140,10 @@ def control_kernel(t, q, qd, alpha, prm, kinds, obstacles, ref_xs, ref_dxs, ref_
         nx = -prm[_LAMBDA] * (pd[i, 0] - f[i, 0])
         ny = -prm[_LAMBDA] * (pd[i, 1] - f[i, 1])
         if heading_nullspace:
-            # the control point c = p + L h moves laterally by L ψ̈ + v ψ̇ (v = h·ċ): ask for the lateral
-            # acceleration that realises the commanded ψ̈ = b_a - ks - kr, keep ν's forward component
-            c = math.cos(psi)
-            s = math.sin(psi)
-            fwd = c * nx + s * ny
-            a_lat = lat * (b_a - ks - kr) + (c * pd[i, 0] + s * pd[i, 1]) * qd[i, 2]
-            nx = fwd * c - a_lat * s
-            ny = fwd * s + a_lat * c
+            # keep the paper's ν (on a look-ahead control point it steers the heading toward f) and add the
+            # β feedback of τ_s and τ_r / τ_L as the lateral acceleration L ψ̈ that it takes at c = p + L h
+            nx += lat * (ks + kr) * math.sin(psi)
+            ny -= lat * (ks + kr) * math.cos(psi)
         nu[i, 0] = nx
         nu[i, 1] = ny
 
@@ -215,14 +211,16 @@ class Controller:
 
     ``heading_lateral_offset`` L > 0 (not the paper's; set by the MuJoCo ``lookahead`` realization, which
     hands the controller control points c = p + L h instead of axle points) pursues the heading task inside
-    the barrier's null space: ν's lateral component is replaced by the lateral acceleration of c,
-    L ψ̈_cmd + v ψ̇, that realises the commanded ψ̈_cmd = b_a - (τ_s and τ_r/τ_L feedback).
+    the barrier's null space: the β feedback of τ_s and τ_r (or τ_L), a heading acceleration -(k_s + k_r),
+    is added to ν as the lateral acceleration -L (k_s + k_r) h⊥ it takes at c.  ``eta_max`` overrides the
+    barrier clamp (see ``barrier``).
     """
 
     #: |η| at which the barrier is clamped (see ``barrier``); 1 - 1e-9 keeps ξ finite (|ξ| ≤ 10.7).
     eta_max = 1.0 - 1e-9
 
-    def __init__(self, scenario: Scenario, controller: str | None = None, *, heading_lateral_offset: float = 0.0):
+    def __init__(self, scenario: Scenario, controller: str | None = None, *, heading_lateral_offset: float = 0.0,
+                 eta_max: float | None = None):
         self.scenario = scenario
         c = scenario.control
         name = controller or c.controller
@@ -244,7 +242,7 @@ class Controller:
             Kd=c.Kd, kappa=c.kappa, K_L=c.K_L, robust_gain_cap=c.robust_gain_cap,
             heading_offset=c.heading_offset,
             ebar=sp.error_bound, sp_value=sp.value, sp_amplitude=sp.amplitude, sp_frequency=sp.frequency,
-            sp_rate=sp.rate, eta_max=self.eta_max,
+            sp_rate=sp.rate, eta_max=self.eta_max if eta_max is None else eta_max,
             ref_speed=self.reference.speed, ref_length=self.reference.length, ref_ds=self.reference.ds,
         )
         self.params = np.array([values[k] for k in _PARAM_NAMES], dtype=float)

@@ -14,6 +14,10 @@ from .result import RunResult
 from .scenario import Scenario
 
 
+#: the swarm's centroid must end this close to the reference curve's end point for the course to count
+COURSE_END_RADIUS = 5.0
+
+
 def _f(x) -> float | None:
     x = float(x)
     return x if math.isfinite(x) else None
@@ -93,6 +97,9 @@ def compute_metrics(result: RunResult, scenario: Scenario) -> dict[str, Any]:
         "time_outside_apf_bounds_s": time_outside(t, outside_apf),
         "max_active_vehicles": int(activation_count(result, apf.do_max).max()) if t.size else 0,
         "centroid_end_distance": _f(np.linalg.norm(centroid_end - end)),
+        "course_completed": bool(result.meta.get("completed", False)
+                                 and np.linalg.norm(centroid_end - end) < COURSE_END_RADIUS
+                                 and not any(e.kind == "collision" for e in result.events)),
         "max_wheel_torque": _f(np.abs(a["u"]).max()) if a["u"].size else None,
         "safety": {
             "obstacle_clearance_held": bool(d_obs.size == 0 or d_obs.min() > apf.do_min),

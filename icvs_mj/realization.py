@@ -17,9 +17,14 @@ named bundle of choices that sits between the controller and the wheels (chosen 
     * ``control_point_state``: the controller sees q_c = [c, ψ] and q̇_c = [ċ, ψ̇];
     * nominal model ``point`` (M̄ = diag(m̄, m̄, Ī), C̄ = 0): the control point's real dynamics are handled
       below, so the controller only chooses accelerations, c̈_cmd = τ_xy / m̄;
-    * heading in the barrier's null space (``Controller(heading_lateral_offset=L)``): the heading task,
-      with τ_s and τ_r (or τ_L), is pursued through c's lateral acceleration L ψ̈ + v ψ̇ in place of ν's
-      lateral part, so it can never push a ring distance across its barrier;
+    * heading in the barrier's null space (``Controller(heading_lateral_offset=L)``): the paper's ν, which on
+      a look-ahead point steers the heading toward f (c's lateral velocity is L ψ̇), is kept, and the β
+      feedback of τ_s and τ_r (or τ_L) is added to it as the lateral acceleration L ψ̈ it takes at c, inside
+      the barrier's null space, so it can never push a ring distance across its barrier.  (Replacing ν's
+      lateral part by the whole heading demand instead fails for the ``nominal`` controller, which has no
+      β feedback: β then stays at β(0) and nothing steers the vehicle.);
+    * a barrier clamp at |η| = ``mujoco.barrier_clamp`` (0.99): where contact physics pushes a pair to its
+      bound, the barrier keeps pushing back with bounded strength instead of the ξ'' ~ 1/(1-η²)² blow-up;
     * margins: the axle points stay inside the paper's bounds when the control points stay inside bounds
       tightened by the offset (|d_axle - d_c| ≤ 2L, |d_o,axle - d_o,c| ≤ L): ē - 2L, d̲ + 2L, d̲_o + L;
     * the robust gain ω(αΠ)² capped at ``mujoco.robust_gain_cap`` (a 1 kHz sampled loop cannot hold an
@@ -155,7 +160,7 @@ class LookaheadRealization:
         )
 
     def controller_options(self) -> dict:
-        return {"heading_lateral_offset": self.offset}
+        return {"heading_lateral_offset": self.offset, "eta_max": self.scenario.mujoco.barrier_clamp}
 
     def wheel_torques(self, q, qd, tau, u):
         accelerations_to_wheels(q, qd, tau, self.scenario.vehicle.mass, self.offset, self.veh, self.limit,

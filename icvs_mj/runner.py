@@ -133,7 +133,8 @@ def summary_table(metrics: dict[str, Any]) -> str:
     s = metrics.get("safety", {})
     rows = [
         ("scenario / plant / controller", f"{metrics['scenario']} / {metrics['plant']} / {metrics['controller']}"),
-        ("completed", f"{metrics['completed']} (t_end = {fmt(metrics['t_end'])} s)"),
+        ("completed", f"{metrics['completed']} (t_end = {fmt(metrics['t_end'])} s); course completed: "
+                      f"{metrics['course_completed']} (centroid {fmt(metrics['centroid_end_distance'])} m from the end)"),
         ("W_beta per vehicle [rad]", fmt(metrics["W_beta"])),
         ("W_beta mean [rad]", fmt(metrics["W_beta_mean"])),
         ("W_d [m]", fmt(metrics["W_d"])),

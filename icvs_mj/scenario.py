@@ -177,12 +177,14 @@ class MuJoCo:
     control_period: float = 0.001  # must be a multiple of timestep
     integrator: Literal["implicitfast", "euler", "rk4"] = "implicitfast"
     floor_friction: float = 1.0  # tire-floor sliding friction coefficient
-    torque_limit: float = 20.0  # |u| per wheel, N m
+    torque_limit: float = 20.0  # |u| per wheel, N m: the motors' stall torque
+    motor_no_load_speed: float = 50.0  # rad/s: the motors' driving torque falls to 0 at this wheel speed
     realization: str = "lookahead"  # how τ becomes wheel torques: see icvs_mj.realization
     lookahead: float = 0.3  # L, m: control point ahead of the axle (lookahead realization)
     robust_gain_cap: float = 50.0  # cap on ω(αΠ)² the lookahead realization applies (a 1 kHz loop)
     heading_offset: float = 0.5  # f0, m/s, regularising ψ^a where |f| -> 0 (lookahead realization)
     saturation: Literal["yaw_priority", "clip"] = "yaw_priority"  # wheel-torque limiting
+    barrier_clamp: float = 0.99  # |η| at which the lookahead controller's barrier is clamped
     settle_time: float = 0.2  # s of zero torque before t = 0 so the contacts reach equilibrium
     stop_on_collision: bool = True  # end the run at the first vehicle-vehicle or vehicle-obstacle contact
     output_dt: float = 0.01
@@ -309,9 +311,10 @@ _BOUNDS: dict[type, dict[str, _Range]] = {
     Simulation: {name: _GT0 for name in ("horizon", "rtol", "atol", "max_step", "output_dt")},
     MuJoCo: {
         **{name: _GT0 for name in ("timestep", "control_period", "floor_friction", "torque_limit", "lookahead",
-                                   "output_dt", "robust_gain_cap")},
+                                   "output_dt", "robust_gain_cap", "motor_no_load_speed")},
         "heading_offset": _GE0,
         "settle_time": _GE0,
+        "barrier_clamp": _Range(lo=0.0, hi=1.0, lo_open=True, hi_open=True),
     },
 }
 

@@ -25,7 +25,7 @@ def mujoco_runs(paper_scenario):
 def test_paper_course_completed_without_contact(mujoco_runs, paper_scenario, name):
     r, m = mujoco_runs[name]
     rv = paper_scenario.vehicle.envelope_radius
-    assert m["completed"] and m["t_end"] == pytest.approx(60.0, abs=1e-6)
+    assert m["completed"] and m["course_completed"] and m["t_end"] == pytest.approx(60.0, abs=1e-6)
     assert r.meta["realization"] == "lookahead"
     # no vehicle touches an obstacle or another vehicle
     p = r.arrays["q"][:, :, :2]
@@ -50,8 +50,10 @@ def test_arc_beats_lqr_on_mujoco(mujoco_runs):
 
 
 @pytest.mark.parametrize("name", ["arc", "lqr"])
-def test_paper_realization_fails_as_a_recorded_event(paper_scenario, name):
-    s = load_scenario(SCENARIOS / "paper.toml", ["mujoco.realization=paper"])
+def test_paper_realization_with_ideal_motors_fails_as_a_recorded_event(name):
+    """u = T⁺τ with ideal torque sources (no back-EMF): the run stops with an event naming time, vehicle or
+    pair and cause; never an exception, never a NaN."""
+    s = load_scenario(SCENARIOS / "paper.toml", ["mujoco.realization=paper", "mujoco.motor_no_load_speed=1e9"])
     r = simulate(s, "mujoco", name)
     m = compute_metrics(r, s)
     assert not m["completed"] and m["t_end"] < 60.0
@@ -64,11 +66,12 @@ def test_paper_realization_fails_as_a_recorded_event(paper_scenario, name):
 
 
 def test_barrier_break_is_recorded_and_bounded(paper_scenario):
-    """The paper realization under ARC pushes a ring pair out of (2, 6): an event with time, pair and
-    distance, the controller's barrier clamped, and every number finite."""
+    """The paper realization under LQR pushes a ring pair out of (2, 6) and loses the course: events with
+    time, pair and distance, the controller's barrier clamped, every number finite."""
     s = load_scenario(SCENARIOS / "paper.toml", ["mujoco.realization=paper"])
-    r = simulate(s, "mujoco", "arc")
+    r = simulate(s, "mujoco", "lqr")
     m = compute_metrics(r, s)
+    assert not m["course_completed"] and not m["safety"]["adjacent_bounds_held"]
     breaks = m["barrier_events"]
     assert breaks and all(set(e) >= {"time", "pair", "value"} for e in breaks)
     assert any(e["value"] <= 2.0 or e["value"] >= 6.0 for e in breaks)

@@ -5,7 +5,8 @@ control; W^β_i = ∫|β_i| dt of Eq. 72 and W^d_k = ∫|d_k - d_f| dt of Eq. 73
 solver itself, so the metrics do not depend on the output sampling); the
 right-hand side evaluates the controller on the nominal model and the plant on the perturbed one,
 M(q, t) q̈ + C(q, q̇, t) q̇ = τ + Ω(t), with m(t), I(t) of Eq. 69 and Ω of Table 2.  The integrator is a
-stiff scipy method (default BDF, the closest to the paper's ode15s) with the scenario's tolerances.
+stiff scipy method (default BDF, the closest to the paper's ode15s) with the scenario's tolerances, stepped
+by hand so that an interrupted run keeps what it computed.
 
 The run stops, with an event, when a ring distance reaches the barrier's bound (the arctanh argument
 reaches ±1), when the solver fails, or when the state stops being finite.
@@ -13,11 +14,13 @@ reaches ±1), when the solver fails, or when the state stops being finite.
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
 from numba import njit
-from scipy.integrate import solve_ivp
+from scipy.integrate import BDF, LSODA, Radau
+from scipy.optimize import brentq
 
 from ..constraint_following import _SPA, _SPF, _SPR, _SPV, Controller, control_kernel
 from ..spacing import reference_distance
@@ -25,6 +28,8 @@ from ..model import disturbance, reduced_accelerations, variation_factors
 from ..result import Event, RunResult
 from ..scenario import Scenario
 from .base import CommandLog, Progress, assemble, base_meta, collision_events, samples
+
+METHODS = {"BDF": BDF, "Radau": Radau, "LSODA": LSODA}
 
 
 @njit(cache=True)
@@ -48,6 +53,22 @@ def _rhs_kernel(t, y, n, prm, kinds, obstacles, ref_xs, ref_dxs, ref_c, ref_dc, 
     for i in range(n):
         dy[7 * n + i] = abs(cmd1[1, i])
         dy[8 * n + i] = abs(cmd1[4, i] - df)
+
+
+@njit(cache=True)
+def ring_margin(y, n, df, ebar):
+    """ē - max_k |d_k - d_f| over the ring pairs of the state vector y: > 0 inside the barrier's bounds.
+    Returns (margin, pair with the smallest margin, its distance)."""
+    worst = -1.0
+    kk = 0
+    dk = 0.0
+    for k in range(n):
+        j = k + 1 if k + 1 < n else 0
+        d = math.hypot(y[3 * k] - y[3 * j], y[3 * k + 1] - y[3 * j + 1])
+        e = abs(d - df)
+        if e > worst:
+            worst, kk, dk = e, k, d
+    return ebar - worst, kk, dk
 
 
 class AnalyticPlant:
@@ -102,49 +123,77 @@ class AnalyticPlant:
         n = s.n_vehicles
         return np.concatenate([s.q0().ravel(), s.qd0().ravel(), controller.alpha0(), np.zeros(2 * n)])
 
+    def integrate(self, controller: Controller, progress: Progress | None = None):
+        """Step the scipy solver to the horizon, sampling its dense output on the output grid.
+
+        Returns (t, y, events, status) with status "completed", "barrier", "solver", "nonfinite" or
+        "interrupted".  Stepping by hand (rather than ``solve_ivp``) keeps every finished step when the run
+        is interrupted and lets the barrier event be located on the dense output.
+        """
+        s = self.scenario
+        sim = s.simulation
+        n = s.n_vehicles
+        ebar = s.spacing.error_bound
+        method = METHODS[sim.solver]
+
+        def margin(t, y):  # > 0 while every ring distance is inside the barrier's bounds
+            return ring_margin(y, n, controller.reference_distance(t)[0], ebar)[0]
+
+        t_out = samples(sim.horizon, sim.output_dt)
+        ys = np.empty((len(t_out), self.initial_state(controller).size))
+        ys[0] = self.initial_state(controller)
+        k = 1  # next output sample to fill
+        events: list[Event] = []
+        status = "completed"
+        self.nfev = 0
+        solver = method(self.rhs_function(controller), 0.0, ys[0].copy(), sim.horizon, rtol=sim.rtol,
+                        atol=sim.atol, max_step=sim.max_step)
+        try:
+            with np.errstate(all="ignore"):
+                while solver.status == "running":
+                    t_old = solver.t
+                    msg = solver.step()
+                    if solver.status == "failed":
+                        status = "solver"
+                        events.append(Event(float(solver.t), "solver", f"{sim.solver} failed at t = {solver.t:.6g} s: "
+                                            f"{msg}"))
+                        break
+                    if not np.all(np.isfinite(solver.y)):
+                        status = "nonfinite"
+                        events.append(Event(float(solver.t), "nonfinite", "the state became non-finite"))
+                        break
+                    dense = solver.dense_output()
+                    t_new = solver.t
+                    if margin(t_new, solver.y) <= 0.0:
+                        te = brentq(lambda tt: margin(tt, dense(tt)), t_old, t_new, xtol=1e-12) \
+                            if margin(t_old, dense(t_old)) > 0 else t_old
+                        _, kk, dk = ring_margin(dense(te), n, controller.reference_distance(te)[0], ebar)
+                        events.append(Event(float(te), "barrier", f"ring pair ({kk}, {(kk + 1) % n}) reached the "
+                                            f"barrier bound (d = {dk:.4f} m, |d - d_f| = ē = {ebar:g} m): the "
+                                            "arctanh argument hit ±1, where the model is undefined",
+                                            pair=(kk, (kk + 1) % n), value=float(dk)))
+                        status = "barrier"
+                        t_new = te
+                    while k < len(t_out) and t_out[k] <= t_new:
+                        ys[k] = dense(t_out[k])
+                        k += 1
+                    if status == "barrier":
+                        break
+                    if progress:
+                        progress(t_new / sim.horizon)
+        except KeyboardInterrupt:
+            status = "interrupted"
+            events.append(Event(float(t_out[k - 1]), "interrupted", "the run was interrupted (Ctrl-C); the result "
+                                "holds what was computed up to here"))
+        return t_out[:k], ys[:k], events, status
+
     def run(self, controller: Controller, *, progress: Progress | None = None) -> RunResult:
         s = self.scenario
         sim = s.simulation
         n = s.n_vehicles
-        rhs = self.rhs_function(controller)
-        ebar = s.spacing.error_bound
-        events: list[Event] = []
-
-        def barrier_margin(t, y):  # > 0 while every ring distance is inside the barrier's bounds
-            p = y[:3 * n].reshape(n, 3)[:, :2]
-            d = np.linalg.norm(p - np.roll(p, -1, axis=0), axis=1)
-            return ebar - np.max(np.abs(d - controller.reference_distance(t)[0])) - 1e-9 * ebar
-
-        barrier_margin.terminal = True
-        barrier_margin.direction = -1
-
-        t_eval = samples(sim.horizon, sim.output_dt)
-        self.nfev = 0
         start = time.perf_counter()
-        with np.errstate(all="ignore"):
-            sol = solve_ivp(rhs, (0.0, sim.horizon), self.initial_state(controller), method=sim.solver,
-                            t_eval=t_eval, rtol=sim.rtol, atol=sim.atol, max_step=sim.max_step,
-                            events=barrier_margin)
+        t, y, events, status = self.integrate(controller, progress)
         wall = time.perf_counter() - start
-        t, y = sol.t, sol.y.T
-        if sol.status == 1 and sol.t_events[0].size:
-            te = float(sol.t_events[0][0])
-            ye = sol.y_events[0][0]
-            p = ye[:3 * n].reshape(n, 3)[:, :2]
-            d = np.linalg.norm(p - np.roll(p, -1, axis=0), axis=1)
-            k = int(np.argmax(np.abs(d - controller.reference_distance(te)[0])))
-            events.append(Event(te, "barrier", f"ring pair ({k}, {(k + 1) % n}) reached the barrier bound "
-                                f"(d = {d[k]:.4f} m, |d - d_f| = ē = {ebar} m): the arctanh argument hit ±1",
-                                pair=(k, (k + 1) % n), value=float(d[k])))
-        elif sol.status < 0:
-            events.append(Event(float(t[-1]) if t.size else 0.0, "solver", f"{sim.solver} failed: {sol.message}"))
-        finite = np.all(np.isfinite(y), axis=1)
-        if not finite.all():
-            k = int(np.argmin(finite))
-            events.append(Event(float(t[k]), "nonfinite", "the state became non-finite"))
-            t, y = t[:k], y[:k]
-        if progress:
-            progress(1.0)
         q = y[:, :3 * n].reshape(-1, n, 3)
         qd = y[:, 3 * n:6 * n].reshape(-1, n, 3)
         alpha = y[:, 6 * n:7 * n]
@@ -156,9 +205,7 @@ class AnalyticPlant:
             log.store(k, cmd)
         arrays = assemble(s, controller, t, q, qd, alpha, log.truncate(len(t)), extra=integrals)
         events += collision_events(s, t, q)
-        completed = sol.status == 0 and len(t) > 0 and abs(t[-1] - sim.horizon) < 1e-9 * max(1.0, sim.horizon)
         meta = base_meta(s, self.name, controller)
-        meta.update(completed=bool(completed), solver=sim.solver, nfev=int(self.nfev),
-                    njev=int(sol.njev), nlu=int(sol.nlu), integration_wall_time_s=wall,
-                    t_end=float(t[-1]) if len(t) else 0.0)
+        meta.update(completed=status == "completed", status=status, interrupted=status == "interrupted",
+                    solver=sim.solver, nfev=int(self.nfev), integration_wall_time_s=wall, t_end=float(t[-1]))
         return RunResult(arrays, meta, sorted(events, key=lambda e: e.time))

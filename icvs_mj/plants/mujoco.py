@@ -74,6 +74,20 @@ def read_planar_state(qpos, qvel, qadr, vadr, wdof, prev_yaw, q, qd, wheel_rate,
 
 
 @njit(cache=True)
+def motor_envelope(u, wheel_rate, stall, no_load):
+    """The wheel motors' torque-speed envelope (a DC motor's back-EMF): a torque that drives the wheel the
+    way it spins is limited to stall (1 - |ω|/ω_0); a braking torque to stall.  Applied to whatever the
+    realization asks, because it is part of the vehicle, not of the controller."""
+    for i in range(u.shape[0]):
+        for k in range(2):
+            w = wheel_rate[i, k]
+            lim = stall
+            if u[i, k] * w > 0.0:
+                lim = stall * max(0.0, 1.0 - abs(w) / no_load)
+            u[i, k] = min(max(u[i, k], -lim), lim)
+
+
+@njit(cache=True)
 def apply_inputs(u, ctrl, act, q, omega, xfrc, chassis, com_ahead, body_ids, body_count, mass0, inertia0,
                  body_mass, body_inertia, km, ki):
     """Write wheel torques, disturbance wrenches (applied at the axle midpoint) and Eq. 69's scaling."""
@@ -173,7 +187,7 @@ def control_step(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, qadr, vadr,
     realization's control points, realise τ as wheel torques, check safety, accumulate the metric
     integrals (trapezoid), advance α (explicit Euler) and write the inputs for the next physics steps.
 
-    mon = [R_v, ē, λ_a, dt, first]; unc = [mass_var, inertia_var, var_freq, dist_freq]; W, integrand (3, N):
+    mon = [R_v, ē, λ_a, dt, first, ω_0 of the motors]; unc = [mass_var, inertia_var, var_freq, dist_freq]; W, integrand (3, N):
     Eq. 72 with ψ^a = atan2(f), the same against the controller's own ψ^a, and Eq. 73.  Returns the number
     of clamped barrier pairs; status[0] != 0 asks the loop to stop (see ``monitor``), status[4] = pairs that
     just left the barrier's bounds."""
@@ -186,6 +200,7 @@ def control_step(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, qadr, vadr,
         generalized_force_to_wheels(q, tau, veh[3], veh[4], limit, yaw_priority, u)
     else:
         accelerations_to_wheels(q, qd, tau, prm[0], L, veh, limit, yaw_priority, u)
+    motor_envelope(u, wheel_rate, limit, mon[5])
     pax, pay, _, _ = attraction_point(t, prm[_RSPEED], prm[_RLEN], prm[_RDS], ref_xs, ref_dxs, ref_c, ref_dc)
     df = reference_distance(t, kinds[1], prm[_SPV], prm[_SPA], prm[_SPF], prm[_SPR])[0]
     pa = work[20, :2]
@@ -215,6 +230,20 @@ def control_step(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, qadr, vadr,
 
 
 EVENT_KINDS = {1: "nonfinite", 2: "tipped", 3: "diverged", 4: "collision", 5: "collision"}
+
+
+def stop_message(code: int, i: int, j: int, value: float, rv: float, obstacle_r: np.ndarray) -> str:
+    """The event message for a ``monitor`` status code."""
+    if code == 1:
+        return f"vehicle {i}: state or wheel torque became non-finite"
+    if code == 2:
+        return f"vehicle {i} tipped over (chassis z axis at cos = {value:.3f})"
+    if code == 3:
+        return f"vehicle {i} diverged: {value:.1f} m from the attraction point"
+    if code == 4:
+        return f"vehicles {i} and {j} touch (centre distance {value:.3f} m <= 2 R_v = {2 * rv:g} m)"
+    return (f"vehicle {i} touches obstacle {j} (centre distance {value:.3f} m <= R_o + R_v = "
+            f"{obstacle_r[j] + rv:g} m)")
 
 
 class MuJoCoPlant:
@@ -284,7 +313,7 @@ class MuJoCoPlant:
         outside, left, status = np.zeros(n), np.zeros(n, dtype=np.bool_), np.zeros(5)
         wslip, lat = np.zeros((n, 2)), np.zeros(n)
         W, integrand = np.zeros((3, n)), np.zeros((3, n))
-        mon = np.array([rv, ebar, lam, dt, 1.0])
+        mon = np.array([rv, ebar, lam, dt, 1.0, mj.motor_no_load_speed])
         unc_p = np.array([unc.mass_variation, unc.inertia_variation, unc.variation_frequency,
                           unc.disturbance_frequency])
         real_kind = 0 if real.name == "paper" else 1
@@ -350,12 +379,7 @@ class MuJoCoPlant:
                     progress(step / max(1, n_steps))
             if code:
                 i, j, val = int(status[1]), int(status[2]), float(status[3])
-                msg = {1: f"vehicle {i}: state or wheel torque became non-finite",
-                       2: f"vehicle {i} tipped over (chassis z axis at cos = {val:.3f})",
-                       3: f"vehicle {i} diverged: {val:.1f} m from the attraction point",
-                       4: f"vehicles {i} and {j} touch (centre distance {val:.3f} m <= 2 R_v = {2 * rv:g} m)",
-                       5: f"vehicle {i} touches obstacle {j} (centre distance {val:.3f} m <= R_o + R_v = "
-                          f"{obst_r[j] + rv if obst_r.size else 0:g} m)"}[code]
+                msg = stop_message(code, i, j, val, rv, obst_r)
                 events.append(Event(t, EVENT_KINDS[code], msg, vehicle=i if code != 4 else None,
                                     pair=(i, j) if code == 4 else None, value=val if math.isfinite(val) else None))
                 if code not in (4, 5) or mj.stop_on_collision:
