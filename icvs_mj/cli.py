@@ -154,12 +154,71 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def _add_paper(sub):
+    p = sub.add_parser("paper", help="rebuild the paper's section 5 (fixed, table4, scan, timevarying) into a report")
+    p.add_argument("--plant", default="both", help="analytic, mujoco or both (default)")
+    p.add_argument("--only", default=None, help="comma list of experiments: fixed, table4, scan, timevarying")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
+                   help="override a field of every scenario, e.g. --set simulation.horizon=10")
+    p.add_argument("--out", default="reports/paper", help="output folder (default reports/paper)")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: every core)")
+    p.add_argument("--dask", default=None, metavar="ADDRESS", help="run the sweeps on a Dask cluster")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--force", action="store_true", help="overwrite a folder that holds a report")
+    p.set_defaults(func=cmd_paper)
+
+
+def cmd_paper(args) -> int:
+    from .paper import run_paper
+
+    executor = None
+    if args.dask:
+        from .sweep import make_executor
+
+        executor = make_executor(args.dask)
+    only = [s.strip() for s in args.only.split(",")] if args.only else None
+    res = run_paper(args.out, plant=args.plant, only=only, overrides=args.overrides, executor=executor,
+                    workers=args.workers, progress=not args.no_progress, force=args.force)
+    for plant, table in res.get("table4", {}).items():
+        print(f"Table 4 ({plant}):")
+        for method, row in table.items():
+            red = row["reduction_pct"]
+            print(f"  {method:6s} W_beta mean {row['W_beta_mean']:.6g} (paper {row['paper_W_beta_mean']})"
+                  + ("" if red is None else f", reduction {red:.2f} % (paper {row['paper_reduction_pct']})"))
+    print(f"report: {Path(args.out) / 'report.md'} ({res['timings_s']['total']:.1f} s)")
+    return 0
+
+
+def _add_compare(sub):
+    p = sub.add_parser("compare", help="run one scenario on both plants and compare them")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--controller", default=None, help="arc, lqr or nominal (default: the scenario's)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
+    p.add_argument("--out", default=None, help="output folder (default runs/compare-<scenario>)")
+    p.add_argument("--force", action="store_true")
+    p.set_defaults(func=cmd_compare)
+
+
+def cmd_compare(args) -> int:
+    from .compare import compare, format_summary
+    from .scenario import load_scenario
+
+    scenario = load_scenario(args.scenario, args.overrides)
+    out = Path(args.out) if args.out else Path("runs") / f"compare-{scenario.name}"
+    summary = compare(scenario, args.controller, out, force=args.force)
+    print(format_summary(summary))
+    print(f"outputs in {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="icvs-mj", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     _add_run(sub)
     _add_scan(sub)
     _add_scene(sub)
+    _add_paper(sub)
+    _add_compare(sub)
     _add_bench(sub)
     return parser
 

@@ -13,7 +13,6 @@ import numpy as np
 from .result import RunResult
 from .scenario import Scenario
 
-
 #: the swarm's centroid must end this close to the reference curve's end point for the course to count
 COURSE_END_RADIUS = 5.0
 
@@ -112,6 +111,9 @@ def compute_metrics(result: RunResult, scenario: Scenario) -> dict[str, Any]:
     for key in ("nfev", "solver", "realization"):
         if key in result.meta:
             m[key] = result.meta[key]
+    if "W_beta_ctrl_cum" in a:  # MuJoCo: β against the controller's own (regularised) heading reference
+        m["W_beta_ctrl"] = [_f(w) for w in a["W_beta_ctrl_cum"][-1]]
+        m["W_beta_ctrl_mean"] = _f(np.mean(a["W_beta_ctrl_cum"][-1]))
     if "wheel_slip" in a:
         m["max_wheel_slip"] = _f(np.abs(a["wheel_slip"]).max())
         m["max_lateral_slip_speed"] = _f(np.abs(a["lateral_slip"]).max())

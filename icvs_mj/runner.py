@@ -93,8 +93,12 @@ def run(scenario: Scenario, plant: str = "analytic", controller: str | None = No
     result = simulate(scenario, plant, controller)
     metrics = compute_metrics(result, scenario)
     metrics["versions"] = versions()
+    metrics["interrupted"] = bool(result.meta.get("interrupted", False))
     if folder is not None:
         write_outputs(folder, scenario, result, metrics, figures=figures, recording=recording)
+    if result.meta.get("interrupted"):
+        # the partial result is on disk, marked incomplete; now let the interruption go on
+        raise KeyboardInterrupt
     return RunOutput(result, metrics, folder)
 
 

@@ -99,7 +99,7 @@ def reference_control(scenario, controller_name, t, q, qd, alpha, reference):
     psi_a = np.arctan2(f[:, 1], f[:, 0])
     psid_a = (f[:, 0] * fdot[:, 1] - f[:, 1] * fdot[:, 0]) / np.sum(f * f, axis=1)
     A = block_diag(*[np.array([[0.0, 0.0, 1.0]])] * n)  # (N, 3N)
-    qv, qdv = q.ravel(), qd.ravel()
+    qdv = qd.ravel()
     b = -c.lambda_a * wrap(q[:, 2] - psi_a)
     b_a = -c.lambda_a * (qd[:, 2] - psid_a)
     beta = A @ qdv - b

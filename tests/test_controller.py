@@ -15,7 +15,14 @@ from conftest import admissible_state
 from reference_controller import apf as reference_apf
 from reference_controller import coriolis_times_qd, inertia, reference_control
 
-from icvs_mj.barrier import cyclic_solve, dxi_dq, error_from_xi, ring_barrier, transformed_constraint_input, xi_of_q
+from icvs_mj.barrier import (
+    cyclic_solve,
+    dxi_dq,
+    error_from_xi,
+    ring_barrier,
+    transformed_constraint_input,
+    xi_of_q,
+)
 from icvs_mj.constraint_following import Controller
 from icvs_mj.guidance import apf_guidance
 from icvs_mj.model import input_matrix, reduced_accelerations, wheel_torques

@@ -23,10 +23,10 @@ from scipy.integrate import BDF, LSODA, Radau
 from scipy.optimize import brentq
 
 from ..constraint_following import _SPA, _SPF, _SPR, _SPV, Controller, control_kernel
-from ..spacing import reference_distance
 from ..model import disturbance, reduced_accelerations, variation_factors
 from ..result import Event, RunResult
 from ..scenario import Scenario
+from ..spacing import reference_distance
 from .base import CommandLog, Progress, assemble, base_meta, collision_events, samples
 
 METHODS = {"BDF": BDF, "Radau": Radau, "LSODA": LSODA}

@@ -30,13 +30,17 @@ from numba import njit
 from ..constraint_following import _RDS, _RLEN, _RSPEED, _SPA, _SPF, _SPR, _SPV, Controller, control_kernel
 from ..heading import wrap_angle
 from ..model import disturbance, variation_factors
-from ..realization import (accelerations_to_wheels, control_point_state, generalized_force_to_wheels,
-                           make_realization)
+from ..realization import (
+    accelerations_to_wheels,
+    control_point_state,
+    generalized_force_to_wheels,
+    make_realization,
+)
 from ..reference import attraction_point
-from ..spacing import reference_distance
 from ..result import Event, RunResult
 from ..scenario import Scenario
 from ..scene import SceneIndex, build_scene, compile_scene
+from ..spacing import reference_distance
 from ..vehicle import NonholonomicVehicle
 from .base import CommandLog, Progress, assemble, base_meta, samples
 
@@ -299,7 +303,7 @@ class MuJoCoPlant:
         dist_amp = np.array(unc.amplitude, dtype=float) if unc.amplitude else np.zeros((n, 3))
         dist_cos = (np.array([[k == "cos" for k in row] for row in unc.kind], dtype=np.bool_) if unc.kind
                     else np.zeros((n, 3), dtype=np.bool_))
-        obst, obst_r = s.obstacle_centers(), s.obstacle_radii()
+        obst_r = s.obstacle_radii()
         rv = s.vehicle.envelope_radius
         ebar, lam = s.spacing.error_bound, s.control.lambda_a
 
@@ -341,54 +345,60 @@ class MuJoCoPlant:
         k_out = 0
         start = time.perf_counter()
         warn0 = d.warning.number.copy()
-        for step in range(n_steps + 1):
-            t = d.time
-            clamped = control_step(t, d.qpos, d.qvel, d.ctrl, d.xfrc_applied, m.body_mass, m.body_inertia,
-                                   *args_scene, *args_ctrl, *args_real)
-            code = int(status[0])
-            if status[4]:
-                df = controller.reference_distance(t)[0]
-                for kk in np.flatnonzero(left):
-                    pair = (int(kk), int((kk + 1) % n))
-                    events.append(Event(t, "barrier", f"ring pair {pair} left the barrier's bounds "
-                                        f"({df - ebar:g}, {df + ebar:g}) m: d = {outside[kk]:.3f} m",
-                                        pair=pair, value=float(outside[kk])))
-            if clamped and not clamp_reported:
-                clamp_reported = True
-                events.append(Event(t, "barrier_clamp", f"{clamped} barrier argument(s) of the controller reached "
-                                    "±η_max; the barrier is evaluated at the clamp while they stay there"))
-            if step % stride == 0 or code or step == n_steps:
-                log.store(k_out, cmd)
-                rec["t"][k_out] = t
-                for key, val in (("q", q), ("qd", qd), ("alpha", alpha_used), ("u", u), ("chassis_pose", pose),
-                                 ("W_beta_cum", W[0]), ("W_beta_ctrl_cum", W[1]), ("W_d_cum", W[2])):
-                    rec[key][k_out] = val
-                slip(q, qd, wheel_rate, self.vehicle.wheel_radius, self.vehicle.half_track, wslip, lat)
-                rec["wheel_slip"][k_out] = wslip
-                rec["lateral_slip"][k_out] = lat
-                rec["wheel_angle"][k_out] = d.qpos[wheel_qpos]
-                k_out += 1
-                warn = d.warning.number
-                if not code and (warn != warn0).any():
-                    names = [mujoco.mjtWarning(k).name for k in np.flatnonzero(warn != warn0)]
-                    events.append(Event(t, "instability", f"MuJoCo warning {', '.join(names)}: the physics became "
-                                        "unstable"))
-                    completed = False
+        interrupted = False
+        try:
+            for step in range(n_steps + 1):
+                t = d.time
+                clamped = control_step(t, d.qpos, d.qvel, d.ctrl, d.xfrc_applied, m.body_mass, m.body_inertia,
+                                       *args_scene, *args_ctrl, *args_real)
+                code = int(status[0])
+                if status[4]:
+                    df = controller.reference_distance(t)[0]
+                    for kk in np.flatnonzero(left):
+                        pair = (int(kk), int((kk + 1) % n))
+                        events.append(Event(t, "barrier", f"ring pair {pair} left the barrier's bounds "
+                                            f"({df - ebar:g}, {df + ebar:g}) m: d = {outside[kk]:.3f} m",
+                                            pair=pair, value=float(outside[kk])))
+                if clamped and not clamp_reported:
+                    clamp_reported = True
+                    events.append(Event(t, "barrier_clamp", f"{clamped} barrier argument(s) of the controller reached "
+                                        "±η_max; the barrier is evaluated at the clamp while they stay there"))
+                if step % stride == 0 or code or step == n_steps:
+                    log.store(k_out, cmd)
+                    rec["t"][k_out] = t
+                    for key, val in (("q", q), ("qd", qd), ("alpha", alpha_used), ("u", u), ("chassis_pose", pose),
+                                     ("W_beta_cum", W[0]), ("W_beta_ctrl_cum", W[1]), ("W_d_cum", W[2])):
+                        rec[key][k_out] = val
+                    slip(q, qd, wheel_rate, self.vehicle.wheel_radius, self.vehicle.half_track, wslip, lat)
+                    rec["wheel_slip"][k_out] = wslip
+                    rec["lateral_slip"][k_out] = lat
+                    rec["wheel_angle"][k_out] = d.qpos[wheel_qpos]
+                    k_out += 1
+                    warn = d.warning.number
+                    if not code and (warn != warn0).any():
+                        names = [mujoco.mjtWarning(k).name for k in np.flatnonzero(warn != warn0)]
+                        events.append(Event(t, "instability", f"MuJoCo warning {', '.join(names)}: the physics became "
+                                            "unstable"))
+                        completed = False
+                        break
+                    if progress:
+                        progress(step / max(1, n_steps))
+                if code:
+                    i, j, val = int(status[1]), int(status[2]), float(status[3])
+                    msg = stop_message(code, i, j, val, rv, obst_r)
+                    events.append(Event(t, EVENT_KINDS[code], msg, vehicle=i if code != 4 else None,
+                                        pair=(i, j) if code == 4 else None, value=val if math.isfinite(val) else None))
+                    if code not in (4, 5) or mj.stop_on_collision:
+                        completed = False
+                        break
+                    status[0] = 0.0
+                if step == n_steps:
                     break
-                if progress:
-                    progress(step / max(1, n_steps))
-            if code:
-                i, j, val = int(status[1]), int(status[2]), float(status[3])
-                msg = stop_message(code, i, j, val, rv, obst_r)
-                events.append(Event(t, EVENT_KINDS[code], msg, vehicle=i if code != 4 else None,
-                                    pair=(i, j) if code == 4 else None, value=val if math.isfinite(val) else None))
-                if code not in (4, 5) or mj.stop_on_collision:
-                    completed = False
-                    break
-                status[0] = 0.0
-            if step == n_steps:
-                break
-            mujoco.mj_step(m, d, nstep=n_sub)
+                mujoco.mj_step(m, d, nstep=n_sub)
+        except KeyboardInterrupt:
+            interrupted, completed = True, False
+            events.append(Event(float(d.time), "interrupted", "the run was interrupted (Ctrl-C); the result holds "
+                                "what was computed up to here"))
         wall = time.perf_counter() - start
         # restore the model's masses (the plant may run again)
         m.body_mass[:] = mass0
@@ -399,7 +409,7 @@ class MuJoCoPlant:
                           extra={k: rec[k][:K] for k in ("wheel_slip", "lateral_slip", "chassis_pose", "wheel_angle",
                                                           "W_beta_cum", "W_beta_ctrl_cum", "W_d_cum")})
         meta = base_meta(s, self.name, controller)
-        meta.update(completed=bool(completed), realization=real.name, control_period=dt,
+        meta.update(completed=bool(completed), interrupted=interrupted, realization=real.name, control_period=dt,
                     physics_steps=int(round(d.time / m.opt.timestep)), loop_wall_time_s=wall,
                     t_end=float(rec["t"][K - 1]) if K else 0.0)
         return RunResult(arrays, meta, sorted(events, key=lambda e: e.time))

@@ -1,0 +1,500 @@
+"""Performance bench: the importable functions behind ``icvs-mj bench``.
+
+Everything is measured in one process (except the numba compile, which needs a fresh one), repeated
+``repeat`` times; the result holds the median of each measurement and its spread ``<key>_spread`` =
+[min, max] over the repetitions:
+
+``mj_step_us``             raw ``mujoco.mj_step`` per step of the paper's scene, zero ctrl, after a warm-up
+                           (a Python loop of single steps; ``details.mj_step.batched_us``: one ``nstep`` call)
+``controller_us``          {N: µs per ``Controller.compute_into`` call (τ for all N vehicles)} on the ring
+                           scenarios of :func:`ring_scenario`, at their initial state plus small random
+                           velocities, after a warm-up (numba compilation excluded)
+``mujoco_closed_loop_s``   ``meta['loop_wall_time_s']`` of the paper run on MuJoCo (1 kHz control)
+``mujoco_raw_physics_s``   the same number of bare ``mj_step`` s (``meta['physics_steps']``, one ``nstep``
+                           call, zero ctrl) on a fresh MjData of the same model, settled on its contacts as the
+                           plant does first (untimed); ``mujoco_overhead_ratio`` = closed loop / bare physics
+``analytic_run_s``         ``meta['integration_wall_time_s']`` of the paper run on the analytic plant at the
+                           paper's tolerances, with ``analytic_nfev`` right-hand-side evaluations
+``realtime_factor``        {N: simulated s per wall s of the MuJoCo closed loop} for the N = 4 and N = 32 rings
+                           (simulated = ``t_end``: a ring run that stops early is timed up to its stop, see
+                           ``details.realtime_factor``)
+``recording_s``            writing the paper MuJoCo run's ``run.rrd`` (temp dir), beside ``run_wall_s`` (that
+                           ``plant.run``'s own wall time) and ``recording_ratio``; null with
+                           ``recording_error`` when :mod:`icvs_mj.recording` is unavailable
+``numba_compile_s``        first ``compute_into`` call in a fresh interpreter with an empty numba cache (true
+                           compile of the controller kernel); ``numba_first_call_s`` the same with the on-disk
+                           cache (what a normal run pays)
+
+``quick`` shortens the horizons (``horizon_s`` says which were used), runs one repetition and the controller
+for N = 4 and 8 only; every key is still written.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .scenario import Scenario, load_scenario, scenario_from_dict, scenario_to_dict
+
+#: the paper's 4-vehicle scene, relative to the source tree
+PAPER_SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
+
+CONTROLLER_SIZES = (4, 8, 16, 32)
+QUICK_CONTROLLER_SIZES = (4, 8)
+REALTIME_SIZES = (4, 32)
+
+#: horizons (s) of the full and the quick bench
+FULL_HORIZONS = {"mujoco": 60.0, "analytic": 60.0, "realtime": {4: 60.0, 32: 10.0}}
+QUICK_HORIZONS = {"mujoco": 2.0, "analytic": 5.0, "realtime": {4: 2.0, 32: 2.0}}
+
+MJ_STEP_WARMUP = 500
+MJ_STEP_STEPS = 5000
+CONTROLLER_CALLS = {False: 20000, True: 5000}
+CONTROLLER_WARMUP = 1000
+STATE_SPEED = 0.2  # standard deviation of the random initial velocities (m/s, rad/s) of controller_us
+
+Log = Callable[[str], None]
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Scenarios
+# ----------------------------------------------------------------------------------------------------------
+
+
+def ring_scenario(base: Scenario, n: int) -> Scenario:
+    """``base`` with ``n`` vehicles on a circle whose adjacent (chord) distance is d_f = spacing.value,
+    radius d_f / (2 sin(π/n)), centred on the first reference point, clockwise from the upper left like
+    the paper's Eq. 61, headings 0, at rest; without the per-vehicle disturbance; without the obstacles
+    when any obstacle would overlap a vehicle envelope.  Validated by the loader's checks."""
+    if n < 3:
+        raise ValueError(f"a ring needs at least 3 vehicles, got {n}")
+    df = base.spacing.value
+    r = df / (2.0 * math.sin(math.pi / n))
+    cx, cy = base.reference.points[0]
+    th0 = math.pi / 2 + math.pi / n
+    poses = tuple((cx + r * math.cos(th0 - 2 * math.pi * k / n), cy + r * math.sin(th0 - 2 * math.pi * k / n), 0.0)
+                  for k in range(n))
+    rv = base.vehicle.envelope_radius
+    obstacles = base.obstacles
+    if any(math.hypot(x - o.center[0], y - o.center[1]) <= o.radius + rv for x, y, _ in poses for o in obstacles):
+        obstacles = ()
+    s = dataclasses.replace(
+        base, name=f"{base.name}-ring{n}",
+        vehicles=dataclasses.replace(base.vehicles, poses=poses, velocities=None),
+        obstacles=obstacles,
+        uncertainty=dataclasses.replace(base.uncertainty, amplitude=(), kind=()))
+    return scenario_from_dict(scenario_to_dict(s), f"<ring_scenario({base.name!r}, {n})>")
+
+
+def with_horizon(s: Scenario, horizon: float) -> Scenario:
+    return dataclasses.replace(s, simulation=dataclasses.replace(s.simulation, horizon=float(horizon)))
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Measurements (each returns one repetition's numbers)
+# ----------------------------------------------------------------------------------------------------------
+
+
+def time_mj_step(model, steps: int = MJ_STEP_STEPS, warmup: int = MJ_STEP_WARMUP) -> tuple[float, float]:
+    """µs per ``mj_step`` with zero ctrl after ``warmup`` steps: (a Python loop of single steps, one
+    ``nstep`` call)."""
+    import mujoco
+
+    d = mujoco.MjData(model)
+    mujoco.mj_forward(model, d)
+    mujoco.mj_step(model, d, nstep=warmup)
+    step = mujoco.mj_step
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        step(model, d)
+    loop = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    step(model, d, nstep=steps)
+    batched = time.perf_counter() - t0
+    return loop / steps * 1e6, batched / steps * 1e6
+
+
+def controller_state(scenario: Scenario, seed: int = 0, speed: float = STATE_SPEED):
+    """(q, q̇, α): the initial state plus small random velocities."""
+    rng = np.random.default_rng(seed)
+    q = np.ascontiguousarray(scenario.q0())
+    qd = np.ascontiguousarray(scenario.qd0() + rng.normal(0.0, speed, (scenario.n_vehicles, 3)))
+    alpha = np.full(scenario.n_vehicles, scenario.control.alpha0)
+    return q, qd, alpha
+
+
+def time_controller(scenario: Scenario, calls: int, repeat: int, *, t: float = 0.5,
+                    warmup: int = CONTROLLER_WARMUP) -> list[float]:
+    """µs per ``compute_into`` call, one number per repetition."""
+    from .constraint_following import Controller
+
+    ctrl = Controller(scenario)
+    cmd = ctrl.new_command()
+    q, qd, alpha = controller_state(scenario)
+    compute = ctrl.compute_into
+    for _ in range(warmup):
+        compute(t, q, qd, alpha, cmd)
+    if not np.all(np.isfinite(cmd.tau)):
+        raise RuntimeError(f"the controller returned a non-finite τ at the bench state of {scenario.name}")
+    out = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            compute(t, q, qd, alpha, cmd)
+        out.append((time.perf_counter() - t0) / calls * 1e6)
+    return out
+
+
+def time_raw_physics(model, steps: int, settle_time: float = 0.0) -> float:
+    """Wall time of ``steps`` bare ``mj_step`` s (one ``nstep`` call, zero ctrl) on a fresh MjData, after
+    the same untimed settling on the contacts as the MuJoCo plant does (``settle_time`` s, then at rest)."""
+    import mujoco
+
+    d = mujoco.MjData(model)
+    mujoco.mj_forward(model, d)
+    n_settle = int(round(settle_time / model.opt.timestep))
+    if n_settle:
+        mujoco.mj_step(model, d, nstep=n_settle)
+    d.qvel[:] = 0.0
+    d.time = 0.0
+    mujoco.mj_forward(model, d)
+    t0 = time.perf_counter()
+    mujoco.mj_step(model, d, nstep=steps)
+    return time.perf_counter() - t0
+
+
+def _warm_up_plant(plant_cls, scenario: Scenario) -> None:
+    """A very short run, so numba loads (or compiles) the plant's kernels outside the timed runs."""
+    p = plant_cls(with_horizon(scenario, 0.05))
+    p.run(p.make_controller())
+
+
+def _stop_event(result) -> str | None:
+    stops = [e for e in result.events if e.kind not in ("barrier", "barrier_clamp")]
+    return f"{stops[0].kind} at t = {stops[0].time:.3f} s: {stops[0].message}" if stops else None
+
+
+def time_numba_compile(cold: bool, timeout: float = 600.0) -> tuple[float | None, str | None]:
+    """The first ``compute_into`` call of the paper controller in a fresh interpreter: with an empty numba
+    cache (``cold``: a true compile) or the on-disk one.  (seconds, None) or (None, error)."""
+    code = (
+        "import json, sys, time\n"
+        "from icvs_mj.constraint_following import Controller\n"
+        "from icvs_mj.scenario import load_scenario\n"
+        "s = load_scenario(sys.argv[1])\n"
+        "c = Controller(s)\n"
+        "cmd = c.new_command()\n"
+        "t0 = time.perf_counter()\n"
+        "c.compute_into(0.0, s.q0(), s.qd0(), c.alpha0(), cmd)\n"
+        "print(json.dumps({'first_call_s': time.perf_counter() - t0}))\n"
+    )
+    env = dict(os.environ)
+    with tempfile.TemporaryDirectory(prefix="icvs-bench-numba-") as tmp:
+        if cold:
+            env["NUMBA_CACHE_DIR"] = tmp
+        try:
+            proc = subprocess.run([sys.executable, "-c", code, str(PAPER_SCENARIO)], env=env, capture_output=True,
+                                  text=True, timeout=timeout)
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            return None, f"{type(exc).__name__}: {exc}"
+    if proc.returncode != 0:
+        tail = (proc.stderr.strip().splitlines() or ["(no output)"])[-1]
+        return None, f"exit status {proc.returncode}: {tail}"
+    try:
+        return float(json.loads(proc.stdout.strip().splitlines()[-1])["first_call_s"]), None
+    except (ValueError, KeyError, IndexError) as exc:
+        return None, f"unreadable output {proc.stdout!r}: {exc}"
+
+
+def time_recording(scenario: Scenario, result, repeat: int) -> tuple[list[float], str | None]:
+    """Seconds to write ``result`` as a ``.rrd`` into a temporary folder, per repetition; ([], error) when
+    the recording module is missing or fails."""
+    try:
+        from .metrics import compute_metrics
+        from .recording import write_recording
+
+        metrics = compute_metrics(result, scenario)
+        out = []
+        with tempfile.TemporaryDirectory(prefix="icvs-bench-rrd-") as tmp:
+            for k in range(repeat):
+                path = Path(tmp) / f"run{k}.rrd"
+                t0 = time.perf_counter()
+                write_recording(path, scenario, result, metrics)
+                out.append(time.perf_counter() - t0)
+                if not path.is_file() or path.stat().st_size == 0:
+                    raise RuntimeError(f"write_recording left no file at {path}")
+        return out, None
+    except Exception as exc:  # the recording is optional: report why it is missing, do not crash the bench
+        return [], f"{type(exc).__name__}: {exc}"
+
+
+# ----------------------------------------------------------------------------------------------------------
+# The bench
+# ----------------------------------------------------------------------------------------------------------
+
+
+def _median(values: Sequence[float]) -> float | None:
+    return float(statistics.median(values)) if values else None
+
+
+def _spread(values: Sequence[float]) -> list[float] | None:
+    return [float(min(values)), float(max(values))] if values else None
+
+
+def bench_versions() -> dict[str, str]:
+    import numba
+
+    from .runner import versions
+
+    return {**versions(), "numba": numba.__version__}
+
+
+def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | None = None,
+              log: Log | None = None) -> dict[str, Any]:
+    """Measure everything listed in the module docstring and return it as a JSON-ready dict.
+
+    ``quick``: short horizons, one repetition (``repeat`` is ignored), controller for N = 4 and 8 only.
+    ``scenario``: the paper scenario file (default ``scenarios/paper.toml``).  ``log`` gets one line per stage.
+    """
+
+    from .plants.analytic import AnalyticPlant
+    from .plants.mujoco import MuJoCoPlant
+
+    started = time.perf_counter()
+    say_ = log or (lambda _msg: None)
+
+    def say(msg: str) -> None:
+        say_(f"[{time.perf_counter() - started:6.1f} s] {msg}")
+
+    if repeat < 1:
+        raise ValueError(f"repeat must be >= 1, got {repeat}")
+    repeat = 1 if quick else int(repeat)
+    horizons = QUICK_HORIZONS if quick else FULL_HORIZONS
+    sizes = QUICK_CONTROLLER_SIZES if quick else CONTROLLER_SIZES
+    paper = load_scenario(scenario or PAPER_SCENARIO)
+    res: dict[str, Any] = {"quick": bool(quick), "repeat": repeat, "scenario": paper.name}
+    details: dict[str, Any] = {}
+
+    # 1. raw mj_step of the paper's scene, zero ctrl
+    say("mj_step of the paper scene")
+    mj_plant = MuJoCoPlant(with_horizon(paper, horizons["mujoco"]))
+    model = mj_plant.model
+    steps = [time_mj_step(model) for _ in range(repeat)]
+    loop_us, batched_us = [s[0] for s in steps], [s[1] for s in steps]
+    res["mj_step_us"], res["mj_step_us_spread"] = _median(loop_us), _spread(loop_us)
+    details["mj_step"] = {"steps": MJ_STEP_STEPS, "warmup_steps": MJ_STEP_WARMUP, "ctrl": "zero",
+                          "timestep_s": float(model.opt.timestep), "nv": int(model.nv), "ngeom": int(model.ngeom),
+                          "batched_us": _median(batched_us), "batched_us_spread": _spread(batched_us),
+                          "how": "Python loop of single mujoco.mj_step calls; batched = one nstep call"}
+
+    # 2. the controller alone, N vehicles on a ring
+    calls = CONTROLLER_CALLS[quick]
+    res["controller_us"], res["controller_us_spread"] = {}, {}
+    for n in sizes:
+        say(f"controller compute_into, N = {n}")
+        us = time_controller(ring_scenario(paper, n), calls, repeat)
+        res["controller_us"][str(n)], res["controller_us_spread"][str(n)] = _median(us), _spread(us)
+    details["controller"] = {"calls_per_repetition": calls, "warmup_calls": CONTROLLER_WARMUP,
+                             "controller": paper.control.controller, "scenarios": "ring_scenario(paper, N)",
+                             "state": f"initial poses, velocities ~ N(0, {STATE_SPEED}) (seed 0), α = α(0), t = 0.5 s"}
+
+    # 3. the paper run on MuJoCo: closed loop vs the same number of bare physics steps, and its recording
+    say(f"MuJoCo closed loop, paper, {horizons['mujoco']:g} s x {repeat}")
+    _warm_up_plant(MuJoCoPlant, paper)
+    closed, raw, ratio, run_wall = [], [], [], []
+    result = None
+    for _ in range(repeat):
+        ctrl = mj_plant.make_controller()
+        t0 = time.perf_counter()
+        result = mj_plant.run(ctrl)
+        run_wall.append(time.perf_counter() - t0)
+        closed.append(float(result.meta["loop_wall_time_s"]))
+        raw.append(time_raw_physics(model, int(result.meta["physics_steps"]), paper.mujoco.settle_time))
+        ratio.append(closed[-1] / raw[-1])
+    assert result is not None
+    res["mujoco_closed_loop_s"], res["mujoco_closed_loop_s_spread"] = _median(closed), _spread(closed)
+    res["mujoco_raw_physics_s"], res["mujoco_raw_physics_s_spread"] = _median(raw), _spread(raw)
+    res["mujoco_overhead_ratio"], res["mujoco_overhead_ratio_spread"] = _median(ratio), _spread(ratio)
+    physics_steps = int(result.meta["physics_steps"])
+    details["mujoco_closed_loop"] = {
+        "horizon_s": horizons["mujoco"], "t_end_s": float(result.meta["t_end"]),
+        "completed": bool(result.meta["completed"]), "physics_steps": physics_steps,
+        "control_period_s": result.meta.get("control_period"), "controller": result.meta.get("controller"),
+        "realization": result.meta.get("realization"),
+        "closed_loop_us_per_step": _median(closed) / physics_steps * 1e6,
+        "raw_physics_us_per_step": _median(raw) / physics_steps * 1e6,
+        "raw_physics": "one mujoco.mj_step(model, data, nstep=physics_steps) call, fresh MjData settled like "
+                       "the plant (settle_time s untimed, then at rest), zero ctrl"}
+
+    say(f"recording the paper MuJoCo run x {repeat}")
+    rec, rec_error = time_recording(paper, result, repeat)
+    res["recording_s"], res["recording_s_spread"] = _median(rec), _spread(rec)
+    res["run_wall_s"], res["run_wall_s_spread"] = _median(run_wall), _spread(run_wall)
+    res["recording_ratio"] = res["recording_s"] / res["run_wall_s"] if rec else None
+    res["recording_error"] = rec_error
+    details["recording"] = {"horizon_s": horizons["mujoco"], "plant": "mujoco", "samples": int(len(result.arrays["t"])),
+                            "run_wall": "wall time of the MuJoCo plant.run() the recording is of"}
+    del result
+
+    # 4. the paper run on the analytic plant
+    say(f"analytic plant, paper, {horizons['analytic']:g} s x {repeat}")
+    _warm_up_plant(AnalyticPlant, paper)
+    an_plant = AnalyticPlant(with_horizon(paper, horizons["analytic"]))
+    an_wall, nfev = [], []
+    for _ in range(repeat):
+        r = an_plant.run(an_plant.make_controller())
+        an_wall.append(float(r.meta["integration_wall_time_s"]))
+        nfev.append(int(r.meta["nfev"]))
+    sim = paper.simulation
+    res["analytic_run_s"], res["analytic_run_s_spread"] = _median(an_wall), _spread(an_wall)
+    res["analytic_nfev"] = int(statistics.median(nfev))
+    details["analytic_run"] = {"horizon_s": horizons["analytic"], "t_end_s": float(r.meta["t_end"]),
+                               "completed": bool(r.meta["completed"]), "solver": sim.solver, "rtol": sim.rtol,
+                               "atol": sim.atol, "max_step": sim.max_step, "njev": r.meta.get("njev"),
+                               "nlu": r.meta.get("nlu"),
+                               "us_per_rhs": _median(an_wall) / max(1, res["analytic_nfev"]) * 1e6}
+
+    # 5. real-time factor of the MuJoCo closed loop, N = 4 and 32 on a ring
+    res["realtime_factor"], res["realtime_factor_spread"] = {}, {}
+    details["realtime_factor"] = {}
+    for n in REALTIME_SIZES:
+        h = horizons["realtime"][n]
+        say(f"MuJoCo real-time factor, ring N = {n}, {h:g} s x {repeat}")
+        plant = MuJoCoPlant(with_horizon(ring_scenario(paper, n), h))
+        rtf, walls = [], []
+        for _ in range(repeat):
+            r = plant.run(plant.make_controller())
+            walls.append(float(r.meta["loop_wall_time_s"]))
+            rtf.append(float(r.meta["t_end"]) / walls[-1])
+        res["realtime_factor"][str(n)], res["realtime_factor_spread"][str(n)] = _median(rtf), _spread(rtf)
+        steps_n = int(r.meta["physics_steps"])
+        details["realtime_factor"][str(n)] = {
+            "horizon_s": h, "t_end_s": float(r.meta["t_end"]), "completed": bool(r.meta["completed"]),
+            "stopped_by": _stop_event(r), "loop_wall_s": _median(walls), "physics_steps": steps_n,
+            "us_per_step": _median(walls) / max(1, steps_n) * 1e6, "obstacles": len(plant.scenario.obstacles),
+            "scenario": "ring_scenario(paper, N)"}
+        del plant, r
+
+    # 6. numba: compile (empty cache) and cache load, each in a fresh interpreter
+    say("numba first call in a fresh interpreter (empty cache, then the on-disk cache)")
+    res["numba_compile_s"], res["numba_compile_error"] = time_numba_compile(cold=True)
+    res["numba_first_call_s"], res["numba_first_call_error"] = time_numba_compile(cold=False)
+    details["numba"] = {"what": "first Controller.compute_into of the paper controller in `python -c`; "
+                                "compile: NUMBA_CACHE_DIR = an empty temp dir; first_call: the normal cache"}
+
+    res["horizon_s"] = {"mujoco_closed_loop": horizons["mujoco"], "analytic_run": horizons["analytic"],
+                        "recording": horizons["mujoco"],
+                        "realtime_factor": {str(n): horizons["realtime"][n] for n in REALTIME_SIZES}}
+    res["details"] = details
+    res["versions"] = bench_versions()
+    res["machine"] = {"platform": platform.platform(), "machine": platform.machine(), "cpu_count": os.cpu_count(),
+                      "python": platform.python_version()}
+    res["bench_wall_s"] = time.perf_counter() - started
+    return res
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Output
+# ----------------------------------------------------------------------------------------------------------
+
+
+def _num(v: float | None, digits: int = 4) -> str:
+    return "n/a" if v is None or not math.isfinite(v) else f"{v:.{digits}g}"
+
+
+def _sp(v: Sequence[float] | None, digits: int = 4) -> str:
+    return "" if not v else f"[{_num(v[0], digits)}, {_num(v[1], digits)}]"
+
+
+def format_table(result: dict[str, Any]) -> str:
+    """The bench result as an aligned text table (medians, [min, max] over the repetitions)."""
+    det = result.get("details", {})
+    hz = result.get("horizon_s", {})
+    mode = "quick" if result.get("quick") else "full"
+    rows: list[tuple[str, str, str]] = []
+
+    def row(label: str, value: str, spread: str = "") -> None:
+        rows.append((label, value, spread))
+
+    mjd = det.get("mj_step", {})
+    row("mj_step, paper scene, zero ctrl", f"{_num(result['mj_step_us'])} us/step", _sp(result.get("mj_step_us_spread")))
+    if "batched_us" in mjd:
+        row("  same, one nstep call", f"{_num(mjd['batched_us'])} us/step", _sp(mjd.get("batched_us_spread")))
+    for n, us in result["controller_us"].items():
+        row(f"controller compute_into, N = {n}", f"{_num(us)} us/call", _sp(result["controller_us_spread"].get(n)))
+    cl = det.get("mujoco_closed_loop", {})
+    h = hz.get("mujoco_closed_loop")
+    row(f"MuJoCo closed loop, paper {_num(h)} s", f"{_num(result['mujoco_closed_loop_s'])} s",
+        _sp(result.get("mujoco_closed_loop_s_spread")))
+    if cl:
+        row("  per physics step", f"{_num(cl['closed_loop_us_per_step'])} us", "")
+    row(f"MuJoCo bare physics, {cl.get('physics_steps', '?')} steps", f"{_num(result['mujoco_raw_physics_s'])} s",
+        _sp(result.get("mujoco_raw_physics_s_spread")))
+    if cl:
+        row("  per physics step", f"{_num(cl['raw_physics_us_per_step'])} us", "")
+    row("  closed loop / bare physics", f"{_num(result['mujoco_overhead_ratio'], 3)} x",
+        _sp(result.get("mujoco_overhead_ratio_spread"), 3))
+    an = det.get("analytic_run", {})
+    row(f"analytic plant, paper {_num(hz.get('analytic_run'))} s ({an.get('solver', '?')})",
+        f"{_num(result['analytic_run_s'])} s", _sp(result.get("analytic_run_s_spread")))
+    row("  RHS evaluations (nfev)", f"{result['analytic_nfev']}"
+        + (f" ({_num(an['us_per_rhs'])} us each, incl. solver)" if "us_per_rhs" in an else ""), "")
+    for n, rtf in result["realtime_factor"].items():
+        d = det.get("realtime_factor", {}).get(n, {})
+        label = f"real-time factor, MuJoCo ring N = {n}, {_num(hz.get('realtime_factor', {}).get(n))} s"
+        row(label, f"{_num(rtf, 3)} x", _sp(result["realtime_factor_spread"].get(n), 3))
+        if d:
+            stop = d.get("stopped_by")
+            row("  per physics step", f"{_num(d['us_per_step'])} us",
+                f"stopped at t = {_num(d['t_end_s'])} s ({stop.split(':')[0]})" if stop else "completed")
+    if result.get("recording_s") is None:
+        row("recording .rrd of the MuJoCo paper run", "n/a", result.get("recording_error") or "")
+    else:
+        row("recording .rrd of the MuJoCo paper run", f"{_num(result['recording_s'])} s",
+            _sp(result.get("recording_s_spread")))
+        row("  the run's own wall time", f"{_num(result['run_wall_s'])} s", _sp(result.get("run_wall_s_spread")))
+        row("  recording / run", f"{_num(result['recording_ratio'], 3)}", "")
+    row("numba compile (fresh process, empty cache)",
+        f"{_num(result['numba_compile_s'])} s" if result.get("numba_compile_s") is not None else "n/a",
+        result.get("numba_compile_error") or "")
+    row("numba first call (fresh process, disk cache)",
+        f"{_num(result['numba_first_call_s'])} s" if result.get("numba_first_call_s") is not None else "n/a",
+        result.get("numba_first_call_error") or "")
+    w0 = max(len(r[0]) for r in rows)
+    w1 = max(len(r[1]) for r in rows)
+    v = result.get("versions", {})
+    head = (f"icvs-mj bench ({mode}, {result['repeat']} repetition{'s' if result['repeat'] != 1 else ''}; "
+            f"median [min, max])  " + " ".join(f"{k} {v[k]}" for k in ("icvs_mj", "mujoco", "numpy", "scipy", "numba")
+                                                if k in v))
+    lines = [head, "-" * min(110, len(head))]
+    lines += [f"{a.ljust(w0)}  {b.rjust(w1)}  {c}".rstrip() for a, b, c in rows]
+    if "bench_wall_s" in result:
+        lines.append(f"(bench took {result['bench_wall_s']:.1f} s)")
+    return "\n".join(lines)
+
+
+def write_bench_json(path: str | Path, result: dict[str, Any]) -> Path:
+    """Write the bench result as strict JSON (non-finite -> null), atomically (temporary file + rename)."""
+    from .runner import write_json
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json(path, result)
+    return path
+
+
+__all__ = ["run_bench", "format_table", "write_bench_json", "ring_scenario", "with_horizon", "time_mj_step",
+           "time_controller", "time_raw_physics", "time_numba_compile", "time_recording", "PAPER_SCENARIO"]

@@ -1,0 +1,92 @@
+"""``icvs-mj compare``: one scenario on both plants, side by side.
+
+The analytic plant follows the paper's reduced model; the MuJoCo plant runs the same controller class
+through its realization on contact physics.  The comparison interpolates both runs onto one time grid and
+reports the trajectory deviation over time (per vehicle, axle points), the metric deltas, overlaid
+trajectories and distances, and the MuJoCo run's wheel slip.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .result import RunResult, atomic_write_text
+
+METRIC_KEYS = ("W_beta_mean", "W_d", "min_obstacle_distance", "min_pair_distance", "adjacent_distance_min",
+               "adjacent_distance_max", "time_outside_barrier_bounds_s", "max_wheel_torque", "centroid_end_distance")
+
+
+def trajectory_deviation(a: RunResult, b: RunResult) -> tuple[np.ndarray, np.ndarray]:
+    """(t, |p_a(t) - p_b(t)|) per vehicle on the common part of both time grids (b interpolated onto a)."""
+    ta, tb = a.arrays["t"], b.arrays["t"]
+    t = ta[ta <= tb[-1]]
+    pa = a.arrays["q"][: len(t), :, :2]
+    pb = np.stack([np.stack([np.interp(t, tb, b.arrays["q"][:, i, k]) for k in range(2)], axis=-1)
+                   for i in range(pa.shape[1])], axis=1)
+    return t, np.linalg.norm(pa - pb, axis=-1)
+
+
+def compare(scenario, controller: str | None, out: Path, *, force: bool = False) -> dict[str, Any]:
+    """Run ``scenario`` on both plants into ``out/analytic`` and ``out/mujoco`` and write the comparison."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .figures import fig_wheel_slip, plot_adjacent_distances, plot_trajectories, save_figure
+    from .runner import prepare_output, run, write_json
+
+    prepare_output(out, force)
+    runs = {p: run(scenario, p, controller, out / p) for p in ("analytic", "mujoco")}
+    ra, rm = runs["analytic"].result, runs["mujoco"].result
+    t, dev = trajectory_deviation(ra, rm)
+    ma, mm = runs["analytic"].metrics, runs["mujoco"].metrics
+    deltas = {k: {"analytic": ma.get(k), "mujoco": mm.get(k),
+                  "delta": None if ma.get(k) is None or mm.get(k) is None else mm[k] - ma[k]} for k in METRIC_KEYS}
+    summary = {"scenario": scenario.name, "controller": ma["controller"], "metrics": deltas,
+               "deviation_max_m": float(dev.max()) if dev.size else None,
+               "deviation_mean_m": float(dev.mean()) if dev.size else None,
+               "deviation_final_m": [float(x) for x in dev[-1]] if dev.size else None,
+               "max_wheel_slip": mm.get("max_wheel_slip"), "mujoco_completed": mm["completed"],
+               "analytic_completed": ma["completed"], "mujoco_events": mm["events"]}
+    write_json(out / "compare.json", summary)
+    lines = ["t," + ",".join(f"deviation_{i}" for i in range(dev.shape[1]))]
+    lines += [f"{tk:.6g}," + ",".join(f"{v:.6g}" for v in row) for tk, row in zip(t, dev, strict=True)]
+    atomic_write_text(out / "deviation.csv", "\n".join(lines) + "\n")
+    files = []
+    both = [ra, rm]
+    fig, ax = plt.subplots(figsize=(10, 5))
+    plot_trajectories(ax, scenario, both)
+    files.append(save_figure(fig, out / "compare_trajectories.png"))
+    fig, ax = plt.subplots(figsize=(10, 4))
+    plot_adjacent_distances(ax, scenario, both)
+    files.append(save_figure(fig, out / "compare_adjacent_distances.png"))
+    fig, ax = plt.subplots(figsize=(10, 4))
+    for i in range(dev.shape[1]):
+        ax.plot(t, dev[:, i], label=f"ICV {i + 1}")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("|p_mujoco - p_analytic| [m]")
+    ax.set_title("Trajectory deviation: contact physics vs the reduced model")
+    ax.legend()
+    ax.grid(True, alpha=0.3)
+    files.append(save_figure(fig, out / "compare_deviation.png"))
+    fig, _ = fig_wheel_slip(scenario, [rm])
+    files.append(save_figure(fig, out / "compare_wheel_slip.png"))
+    summary["figures"] = [p.name for p in files]
+    write_json(out / "compare.json", summary)
+    return summary
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    def f(v):
+        return "n/a" if v is None else (f"{v:.5g}" if isinstance(v, float) else str(v))
+
+    rows = [f"{'metric':32s} {'analytic':>12s} {'mujoco':>12s} {'delta':>12s}"]
+    for k, d in summary["metrics"].items():
+        rows.append(f"{k:32s} {f(d['analytic']):>12s} {f(d['mujoco']):>12s} {f(d['delta']):>12s}")
+    rows.append(f"trajectory deviation: max {f(summary['deviation_max_m'])} m, mean {f(summary['deviation_mean_m'])} m")
+    rows.append(f"max wheel slip (MuJoCo): {f(summary['max_wheel_slip'])}")
+    return "\n".join(rows)

@@ -1,0 +1,383 @@
+"""``icvs-mj paper``: the paper's section 5 rebuilt on one or both plants, into a report.
+
+Experiments (``--only`` selects by name):
+
+``fixed``        fixed spacing, ARC vs LQR (Figs. 4-17): full runs with recordings and figures, overlaid;
+``table4``       W_i^β for LQR and ARC-1..ARC-4 (k1, k2, α(0) of Table 4), with the reduction against LQR,
+                 beside the paper's values;
+``scan``         W̄_d on the 6×6 grid K_p ∈ [5, 40], K_d ∈ [2, 30] (Fig. 9);
+``timevarying``  the cosine (Eq. 74) and exponential (Eq. 75) spacing runs (Figs. 18-19), nominal as the
+                 paper states, with how closely d tracks d_f(t) and whether the bounds held.  On MuJoCo they
+                 also run with softened barrier gains, because the paper's gains ask for more acceleration
+                 than the tires can give right after t = 0 (see the report).
+
+Everything goes into ``DIR``: ``report.md`` (figures embedded), ``results.json`` and one CSV per table, and
+a folder per experiment and plant with the runs' own outputs.  Sweeps go through
+:func:`icvs_mj.sweep.run_many` (processes or a Dask cluster, cached by scenario hash).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ICVSError
+from .result import atomic_write_text
+
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+EXPERIMENTS = ("fixed", "table4", "scan", "timevarying")
+PLANT_CHOICES = {"analytic": ("analytic",), "mujoco": ("mujoco",), "both": ("analytic", "mujoco")}
+
+#: Table 4: method -> (controller, k1, k2, alpha0) and the paper's mean W^β (rad) and reduction (%)
+TABLE4 = {
+    "LQR": ("lqr", None, None, None),
+    "ARC-1": ("arc", 0.02, 0.45, 0.05),
+    "ARC-2": ("arc", 1.00, 0.05, 0.50),
+    "ARC-3": ("arc", 2.00, 0.02, 0.80),
+    "ARC-4": ("arc", 5.00, 0.02, 1.00),
+}
+PAPER_TABLE4 = {"LQR": (0.308125, None), "ARC-1": (0.284783, 7.58), "ARC-2": (0.205893, 33.18),
+                "ARC-3": (0.123622, 59.88), "ARC-4": (0.084882, 72.45)}
+SCAN_PARAMS = ("control.Kp=5:40:6", "control.Kd=2:30:6")
+#: softened barrier gains for the time-varying runs on MuJoCo (the paper's are also run and reported)
+SOFT_GAINS = ("control.Kp=2", "control.Kd=3")
+TIMEVARYING = ("cosine", "exponential")
+
+
+def _scenario(name: str, overrides: Sequence[str]):
+    from .scenario import load_scenario
+
+    return load_scenario(SCENARIO_DIR / f"{name}.toml", overrides)
+
+
+def _full_run(task: tuple) -> dict[str, Any]:
+    """Worker: one run with every output file (recording, figures) into ``folder``; returns its metrics."""
+    name, overrides, plant, controller, folder = task
+    from .runner import run
+
+    try:
+        out = run(_scenario(name, overrides), plant, controller, folder, force=True)
+    except Exception as exc:  # a failed run is a row of the report, not a crash of the report
+        return {"status": "failed", "error": f"{type(exc).__name__}: {exc}", "plant": plant,
+                "controller": controller, "folder": str(folder)}
+    m = dict(out.metrics)
+    m.update(status="ok" if m.get("completed") else "incomplete", folder=str(folder))
+    return m
+
+
+def _map(executor, fn, tasks):
+    futures = [executor.submit(fn, t) for t in tasks]
+    return [f.result() for f in futures]
+
+
+def _csv(rows: list[dict[str, Any]], columns: Sequence[str]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(columns)
+    for r in rows:
+        w.writerow(["" if r.get(c) is None else r.get(c) for c in columns])
+    return buf.getvalue()
+
+
+def _fmt(v: Any, digits: int = 4) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "n/a"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.{digits}g}" if abs(v) < 1e4 else f"{v:.3e}"
+    return str(v)
+
+
+def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(_fmt(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+class PaperReport:
+    """Runs the experiments and assembles ``report.md``; :func:`run_paper` is the entry point."""
+
+    def __init__(self, out: Path, plants: Sequence[str], overrides: Sequence[str], executor, workers, progress,
+                 cache_dir: Path):
+        self.out, self.plants, self.overrides = out, tuple(plants), tuple(overrides)
+        self.executor, self.workers, self.progress, self.cache_dir = executor, workers, progress, cache_dir
+        self.results: dict[str, Any] = {"plants": list(plants), "overrides": list(overrides)}
+        self.sections: list[str] = []
+        self.timings: dict[str, float] = {}
+
+    # -- experiments -------------------------------------------------------------------------------------
+
+    def fixed(self, pool) -> None:
+        from .figures import run_figures
+        from .result import RunResult
+
+        tasks = [("paper", self.overrides, plant, c, self.out / "fixed" / plant / c)
+                 for plant in self.plants for c in ("arc", "lqr")]
+        metrics = _map(pool, _full_run, tasks)
+        rows, figs = [], {}
+        scenario = _scenario("paper", self.overrides)
+        for plant in self.plants:
+            ms = [m for m, t in zip(metrics, tasks, strict=True) if t[2] == plant]
+            results = [RunResult.load(m["folder"]) for m in ms if m["status"] != "failed"]
+            if results:
+                paths = run_figures(self.out / "fixed" / plant, scenario, results)
+                figs[plant] = [p.relative_to(self.out).as_posix() for p in paths]
+            for m in ms:
+                rows.append({"plant": plant, **{k: m.get(k) for k in (
+                    "controller", "status", "completed", "course_completed", "W_beta_mean", "W_d",
+                    "min_obstacle_distance", "min_pair_distance", "adjacent_distance_min", "adjacent_distance_max",
+                    "time_outside_barrier_bounds_s", "max_wheel_torque", "max_wheel_slip", "wall_time_s")},
+                    "W_beta": m.get("W_beta"), "events": len(m.get("events", []))})
+        self.results["fixed"] = {"runs": rows, "figures": figs}
+        cols = ["plant", "controller", "completed", "course_completed", "W_beta_mean", "W_d", "min_obstacle_distance",
+                "min_pair_distance", "adjacent_distance_min", "adjacent_distance_max", "time_outside_barrier_bounds_s",
+                "max_wheel_torque", "max_wheel_slip", "events"]
+        atomic_write_text(self.out / "fixed.csv", _csv(rows, cols))
+        text = ["## Fixed spacing: ARC vs LQR (Figs. 4-17)", "",
+                _md_table(["plant", "controller", "completed", "course", "W^β mean [rad]", "W̄_d [m]",
+                           "min obstacle [m]", "min pair [m]", "adjacent min [m]", "adjacent max [m]",
+                           "outside bounds [s]", "max abs(u) [N m]", "max slip", "events"],
+                          [[r[c] for c in cols] for r in rows]), ""]
+        for plant, paths in figs.items():
+            text.append(f"### {plant}")
+            text += [f"![{Path(p).stem}]({p})" for p in paths if any(k in p for k in ("fig04", "fig05", "fig06",
+                                                                                       "fig07", "fig13", "slip"))]
+            text.append(f"(all figures, recordings `run.rrd` and metrics in `fixed/{plant}/`)")
+            text.append("")
+        self.sections.append("\n".join(text))
+
+    def table4(self, pool) -> None:
+        from .sweep import RunSpec, run_many
+
+        specs, labels = [], []
+        for plant in self.plants:
+            for method, (ctrl, k1, k2, a0) in TABLE4.items():
+                ov = list(self.overrides)
+                if ctrl == "arc":
+                    ov += [f"control.k1={k1}", f"control.k2={k2}", f"control.alpha0={a0}"]
+                specs.append(RunSpec(_scenario("paper", ov), plant, ctrl, f"{plant}/{method}"))
+                labels.append((plant, method))
+        records = run_many(specs, executor=pool, cache_dir=self.cache_dir, progress=self.progress, desc="table 4")
+        tables: dict[str, dict[str, Any]] = {}
+        for (plant, method), rec in zip(labels, records, strict=True):
+            tables.setdefault(plant, {})[method] = rec
+        out: dict[str, dict[str, Any]] = {}
+        for plant, recs in tables.items():
+            lqr = recs["LQR"].get("W_beta_mean")
+            table = {}
+            for method, rec in recs.items():
+                w = rec.get("W_beta_mean")
+                red = None if method == "LQR" or w is None or not lqr else 100.0 * (1.0 - w / lqr)
+                paper_w, paper_red = PAPER_TABLE4[method]
+                table[method] = {"W_beta": rec.get("W_beta"), "W_beta_mean": w, "reduction_pct": red,
+                                 "paper_W_beta_mean": paper_w, "paper_reduction_pct": paper_red,
+                                 "relative_difference": None if w is None else (w - paper_w) / paper_w,
+                                 "reduction_difference_points": None if red is None else red - paper_red,
+                                 "status": rec.get("status"), "completed": rec.get("completed"),
+                                 "W_beta_ctrl_mean": rec.get("W_beta_ctrl_mean"), "model": rec.get("model")}
+            out[plant] = table
+            from .runner import write_json
+
+            write_json(self.out / f"table4_{plant}.json", table)
+        from .runner import write_json
+
+        write_json(self.out / "table4.json", out[self.plants[0]])
+        self.results["table4"] = out
+        rows = [{"plant": p, "method": m, **{k: v for k, v in row.items() if k != "W_beta"},
+                 **{f"W_beta_{i + 1}": w for i, w in enumerate(row["W_beta"] or [])}}
+                for p, t in out.items() for m, row in t.items()]
+        n = max((len(r["W_beta"] or []) for t in out.values() for r in t.values()), default=0)
+        cols = ["plant", "method"] + [f"W_beta_{i + 1}" for i in range(n)] + [
+            "W_beta_mean", "reduction_pct", "paper_W_beta_mean", "paper_reduction_pct", "relative_difference",
+            "reduction_difference_points", "status"]
+        atomic_write_text(self.out / "table4.csv", _csv(rows, cols))
+        text = ["## Table 4: accumulated constraint error W_i^β", ""]
+        for plant, t in out.items():
+            model = next(iter(t.values())).get("model")
+            text.append(f"### {plant} (reduced model variant: `{model}`)")
+            text.append(_md_table(
+                ["method", "k1", "k2", "α(0)"] + [f"W_{i + 1}^β" for i in range(n)] +
+                ["mean W^β [rad]", "paper [rad]", "rel. diff", "reduction [%]", "paper [%]", "Δ [points]"],
+                [[m, *(TABLE4[m][1:] if TABLE4[m][1] is not None else ("--", "--", "--")), *(r["W_beta"] or []),
+                  r["W_beta_mean"], r["paper_W_beta_mean"],
+                  None if r["relative_difference"] is None else f"{100 * r['relative_difference']:+.1f} %",
+                  r["reduction_pct"], r["paper_reduction_pct"], r["reduction_difference_points"]]
+                 for m, r in t.items()]))
+            text.append("")
+        self.sections.append("\n".join(text))
+
+    def scan(self, pool) -> None:
+        from .sweep import scan
+
+        out = {}
+        text = ["## Fig. 9: W̄_d over the K_p-K_d grid (60 s per point)", ""]
+        for plant in self.plants:
+            res = scan(SCENARIO_DIR / "paper.toml", list(SCAN_PARAMS), plant=plant, base_overrides=self.overrides,
+                       out=self.out / "scan" / plant, executor=pool, cache_dir=self.cache_dir,
+                       progress=self.progress)
+            values = np.array([[np.nan if v is None else v for v in row] for row in res.values()], dtype=float)
+            (kp_name, kp), (kd_name, kd) = res.axes
+            finite = np.isfinite(values)
+            info: dict[str, Any] = {"Kp": kp, "Kd": kd, "W_d": [[None if not np.isfinite(v) else float(v) for v in row]
+                                                                  for row in values],
+                                    "failed": res.n_failed, "figure": f"scan/{plant}/scan.png"}
+            if finite.any():
+                imin = np.unravel_index(np.nanargmin(values), values.shape)
+                imax = np.unravel_index(np.nanargmax(values), values.shape)
+                info.update(min={"W_d": float(values[imin]), "Kp": kp[imin[0]], "Kd": kd[imin[1]]},
+                            max={"W_d": float(values[imax]), "Kp": kp[imax[0]], "Kd": kd[imax[1]]},
+                            monotone_in_Kp=bool(np.all(np.diff(values, axis=0)[np.isfinite(np.diff(values, axis=0))] <= 0)))
+            out[plant] = info
+            from .runner import write_json
+
+            write_json(self.out / f"scan_{plant}.json", info)
+            text.append(f"### {plant}")
+            text.append(_md_table(["K_p \\ K_d"] + [_fmt(v) for v in kd],
+                                  [[kp[i]] + list(values[i]) for i in range(len(kp))]))
+            if "min" in info:
+                text.append("")
+                text.append(f"Smallest W̄_d = {_fmt(info['min']['W_d'])} m at K_p = {_fmt(info['min']['Kp'])}, "
+                            f"K_d = {_fmt(info['min']['Kd'])}; largest {_fmt(info['max']['W_d'])} m at "
+                            f"K_p = {_fmt(info['max']['Kp'])}, K_d = {_fmt(info['max']['Kd'])}; "
+                            f"{res.n_failed} failed point(s).")
+            text.append("")
+            text.append(f"![scan {plant}](scan/{plant}/scan.png)")
+            text.append("")
+        from .runner import write_json
+
+        write_json(self.out / "scan.json", out)
+        self.results["scan"] = out
+        self.sections.append("\n".join(text))
+
+    def timevarying(self, pool) -> None:
+        variants = [("paper gains", ())]
+        tasks, labels = [], []
+        for name in TIMEVARYING:
+            for plant in self.plants:
+                for vname, extra in variants + ([("soft gains K_p=2, K_d=3", SOFT_GAINS)] if plant == "mujoco" else []):
+                    tag = "paper" if not extra else "soft"
+                    tasks.append((name, self.overrides + tuple(extra), plant, None,
+                                  self.out / "timevarying" / name / plant / tag))
+                    labels.append((name, plant, vname, tag))
+        metrics = _map(pool, _full_run, tasks)
+        rows = []
+        from .result import RunResult
+
+        for (name, plant, vname, _tag), m in zip(labels, metrics, strict=True):
+            row = {"profile": name, "plant": plant, "variant": vname, "status": m.get("status"),
+                   "completed": m.get("completed"), "W_d": m.get("W_d"),
+                   "time_outside_barrier_bounds_s": m.get("time_outside_barrier_bounds_s"),
+                   "adjacent_distance_min": m.get("adjacent_distance_min"),
+                   "adjacent_distance_max": m.get("adjacent_distance_max"),
+                   "min_obstacle_distance": m.get("min_obstacle_distance"), "min_pair_distance": m.get("min_pair_distance"),
+                   "events": len(m.get("events", [])), "folder": Path(m["folder"]).relative_to(self.out).as_posix()}
+            if m.get("status") != "failed":
+                r = RunResult.load(m["folder"])
+                e = np.abs(r.arrays["d_adj"] - r.arrays["d_f"][:, None])
+                late = r.arrays["t"] >= 10.0
+                row["max_tracking_error"] = float(e.max()) if e.size else None
+                row["max_tracking_error_after_10s"] = float(e[late].max()) if late.any() else None
+                row["bounds_held"] = bool(m.get("time_outside_barrier_bounds_s") == 0.0 and m.get("completed"))
+            rows.append(row)
+        self.results["timevarying"] = rows
+        cols = ["profile", "plant", "variant", "completed", "bounds_held", "W_d", "max_tracking_error",
+                "max_tracking_error_after_10s", "adjacent_distance_min", "adjacent_distance_max",
+                "min_obstacle_distance", "min_pair_distance", "events"]
+        atomic_write_text(self.out / "timevarying.csv", _csv(rows, cols))
+        text = ["## Time-varying spacing (Figs. 18-19, Eqs. 74-75)", "",
+                "Nominal, as the paper states: no Eq. 69 variation, no Table 2 disturbance, τ = τ_g. "
+                "Error bound ē = 2.5 m (the paper's ē = 2 is infeasible at t = 0, see PAPER-NOTES).", "",
+                _md_table(["profile", "plant", "variant", "completed", "bounds held", "W̄_d [m]", "max abs(d - d_f) [m]",
+                           "after 10 s [m]", "adjacent min", "adjacent max", "min obstacle", "min pair", "events"],
+                          [[r.get(c) for c in cols] for r in rows]), ""]
+        for r in rows:
+            if r.get("status") != "failed":
+                text.append(f"![{r['profile']} {r['plant']} {r['variant']}]({r['folder']}/fig05_adjacent_distances.png)")
+        text.append("")
+        self.sections.append("\n".join(text))
+
+
+DISCUSSION = """## What differs between the plants, and why
+
+- **The reduced model is a fully actuated planar body.** Eq. 65-67 with τ ∈ ℝ³ let a vehicle push sideways;
+  a differential drive cannot (Eq. 68's T⁺ drops the lateral force). The analytic plant therefore follows the
+  controller's accelerations exactly (every constraint promise holds to solver tolerance), while on MuJoCo the
+  controller runs through a realization (`lookahead` by default: the paper's planar machinery on control points
+  0.3 m ahead of the axle, bounds tightened by the offset, the exact nonholonomic model to wheel torques; see
+  `icvs_mj/realization.py`).
+- **W^β is one to two orders of magnitude larger on MuJoCo.** Eq. 72 measures the heading against
+  ψ^a = atan2(f). A wheeled vehicle has to point along its velocity, while f of the front vehicle points at the
+  shared attraction point behind it for long stretches, and |f| → 0 makes atan2(f) flip by ≈ π. The report
+  also gives W^β against the controller's own (regularised) heading reference (`W_beta_ctrl`).
+- **Contact physics adds slip and torque limits.** Wheel torques are bounded by the motors (20 N·m stall,
+  back-EMF envelope) and the tires (μ = 1 with about 110 N on each driven wheel, i.e. ≈ 9 N·m before slip).
+  The barrier's gains K_p = 12, K_d = 6 ask for about 10 m/s² right after t = 0 in the time-varying cases
+  (d_f(0) = 5.5 m with a pair at 3.32 m), which no tire gives: with the paper's gains those runs fail on
+  MuJoCo, with K_p = 2, K_d = 3 they complete inside the bounds.
+- **Mass distribution.** MuJoCo's mass matrix of the chassis equals the `rigid` variant (M23 = −mℓ cos ψ), not
+  the paper's printed M; the analytic plant reproduces the paper with the printed one.
+"""
+
+
+def run_paper(out: str | Path, *, plant: str = "both", only: Sequence[str] | None = None,
+              overrides: Sequence[str] = (), executor=None, workers: int | None = None, progress: bool = True,
+              force: bool = False) -> dict[str, Any]:
+    """Run the selected experiments on the selected plants and write the report into ``out``."""
+    from .runner import prepare_output, versions, write_json
+    from .sweep import CACHE_DIRNAME, process_pool
+
+    if plant not in PLANT_CHOICES:
+        raise ICVSError(f"--plant: unknown choice {plant!r}; choose one of {sorted(PLANT_CHOICES)}")
+    names = list(only) if only else list(EXPERIMENTS)
+    bad = [n for n in names if n not in EXPERIMENTS]
+    if bad:
+        import difflib
+
+        hint = difflib.get_close_matches(bad[0], EXPERIMENTS, n=1)
+        raise ICVSError(f"--only: unknown experiment {bad[0]!r}" + (f" (did you mean {hint[0]!r}?)" if hint else "")
+                        + f"; choose from {', '.join(EXPERIMENTS)}")
+    _scenario("paper", overrides)  # validate the overrides before anything runs
+    out = Path(out)
+    if out.is_dir() and (out / "report.md").exists() and not force:
+        from .errors import OutputExistsError
+
+        raise OutputExistsError(f"output folder {out} already holds a report; pass --force to overwrite it")
+    out.mkdir(parents=True, exist_ok=True)
+    for n in names:
+        sub = out / n
+        if sub.exists() and force:
+            prepare_output(sub, True)
+    cache_dir = out / CACHE_DIRNAME
+    rep = PaperReport(out, PLANT_CHOICES[plant], overrides, executor, workers, progress, cache_dir)
+    pool = executor or process_pool(workers)
+    start = time.perf_counter()
+    try:
+        for n in names:
+            t0 = time.perf_counter()
+            getattr(rep, n)(pool)
+            rep.timings[n] = time.perf_counter() - t0
+    finally:
+        if executor is None:
+            pool.shutdown(wait=True, cancel_futures=True)
+    rep.timings["total"] = time.perf_counter() - start
+    rep.results["timings_s"] = rep.timings
+    rep.results["versions"] = versions()
+    write_json(out / "results.json", rep.results)
+    head = ["# icvs-mj: the paper's section 5 on " + " and ".join(rep.plants), "",
+            "Guk et al., *Control design for intelligent and connected vehicle swarm systems: a generalized "
+            "Udwadia-Kalaba approach*. Experiments: " + ", ".join(names) + ". Overrides: "
+            + (", ".join(f"`{o}`" for o in overrides) or "none") + ". Wall time: "
+            + ", ".join(f"{k} {v:.1f} s" for k, v in rep.timings.items()) + ".", "",
+            "Numbers: `results.json`, `table4.json`, `scan.json`, `*.csv`. Each run's folder holds its "
+            "`metrics.json`, `run.rrd` and figures.", ""]
+    body = head + rep.sections + ([DISCUSSION] if "mujoco" in rep.plants else [])
+    atomic_write_text(out / "report.md", "\n".join(body) + "\n")
+    return rep.results

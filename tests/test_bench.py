@@ -1,0 +1,66 @@
+"""``icvs-mj bench``: the quick bench runs end to end and writes every key; the ring scenarios are valid."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from icvs_mj.bench import format_table, ring_scenario
+from icvs_mj.cli import main
+
+SCALAR_KEYS = ("mj_step_us", "mujoco_closed_loop_s", "mujoco_raw_physics_s", "mujoco_overhead_ratio",
+               "analytic_run_s", "analytic_nfev", "run_wall_s", "recording_s", "recording_ratio",
+               "numba_compile_s", "numba_first_call_s")
+
+
+def _finite(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v >= 0
+
+
+@pytest.fixture(scope="module")
+def quick_bench(tmp_path_factory):
+    path = tmp_path_factory.mktemp("bench") / "sub" / "bench.json"
+    assert main(["bench", "--quick", "--json", str(path)]) == 0
+    return path, json.loads(path.read_text())
+
+
+def test_quick_bench_writes_every_key(quick_bench):
+    path, res = quick_bench
+    assert not list(path.parent.glob("*.tmp"))  # written through a temporary name, then renamed
+    assert res["quick"] is True and res["repeat"] == 1
+    for key in SCALAR_KEYS:
+        assert _finite(res[key]), (key, res[key], res.get(f"{key.removesuffix('_s')}_error"))
+    for key in ("mj_step_us", "mujoco_closed_loop_s", "mujoco_raw_physics_s", "analytic_run_s", "recording_s"):
+        lo, hi = res[f"{key}_spread"]
+        assert lo <= res[key] <= hi
+    assert res["recording_error"] is None
+    assert res["analytic_nfev"] > 0 and res["mujoco_raw_physics_s"] > 0
+    assert res["mujoco_overhead_ratio"] == pytest.approx(res["mujoco_closed_loop_s"] / res["mujoco_raw_physics_s"])
+    assert set(res["controller_us"]) == {"4", "8"} and all(_finite(v) and v > 0 for v in res["controller_us"].values())
+    assert set(res["realtime_factor"]) == {"4", "32"}
+    assert all(_finite(v) and v > 0 for v in res["realtime_factor"].values())
+    # the shortened runs say how long they were
+    hz = res["horizon_s"]
+    assert hz["mujoco_closed_loop"] < 60 and hz["analytic_run"] < 60 and set(hz["realtime_factor"]) == {"4", "32"}
+    assert res["details"]["mujoco_closed_loop"]["physics_steps"] == round(hz["mujoco_closed_loop"] / 0.001)
+    assert {"icvs_mj", "mujoco", "numpy", "scipy", "numba"} <= set(res["versions"])
+    table = format_table(res)
+    for label in ("mj_step", "compute_into, N = 8", "closed loop / bare physics", "real-time factor", "recording"):
+        assert label in table
+
+
+@pytest.mark.parametrize("n", [4, 8, 16, 32])
+def test_ring_scenario(paper_scenario, n):
+    s = ring_scenario(paper_scenario, n)
+    q = s.q0()
+    assert s.n_vehicles == n and np.all(q[:, 2] == 0.0) and s.uncertainty.amplitude == ()
+    adjacent = np.linalg.norm(q[:, :2] - np.roll(q[:, :2], -1, axis=0), axis=1)
+    assert adjacent == pytest.approx(np.full(n, paper_scenario.spacing.value))
+    centre = np.mean(q[:, :2], axis=0)
+    assert centre == pytest.approx(np.array(paper_scenario.reference.points[0]), abs=1e-9)
+    rv = s.vehicle.envelope_radius
+    for o in s.obstacles:  # obstacles kept only when none overlaps a vehicle
+        assert np.linalg.norm(q[:, :2] - np.asarray(o.center), axis=1).min() > o.radius + rv
