@@ -8,27 +8,38 @@ and MuJoCo contact physics.
 __version__ = "0.1.0"
 
 
+def source_hash(compiled_only: bool = False) -> str:
+    """sha256 of this package's source files (all of them, or only those that define numba kernels)."""
+    import hashlib
+    from pathlib import Path
+
+    h = hashlib.sha256()
+    root = Path(__file__).resolve().parent
+    for path in sorted(root.rglob("*.py")):
+        text = path.read_bytes()
+        if compiled_only and b"@njit" not in text:
+            continue
+        h.update(path.relative_to(root).as_posix().encode())
+        h.update(text)
+    return h.hexdigest()
+
+
 def _numba_cache_dir() -> None:
-    """Key numba's on-disk cache by a hash of this package's whole source.
+    """Key numba's on-disk cache by a hash of the source of every module that defines numba kernels.
 
     numba invalidates a cached function only when its *own* file changes, not when a function it calls from
     another module does, so an edit or an upgrade could otherwise run stale compiled code.  A directory per
     source hash makes every cached kernel consistent with the code beside it.  A NUMBA_CACHE_DIR set by the
     user is respected.
     """
-    import hashlib
     import os
     from pathlib import Path
 
     if os.environ.get("NUMBA_CACHE_DIR"):
         return
-    h = hashlib.sha256()
-    root = Path(__file__).resolve().parent
-    for path in sorted(root.rglob("*.py")):
-        h.update(path.relative_to(root).as_posix().encode())
-        h.update(path.read_bytes())
+    digest = source_hash(compiled_only=True)
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "icvs_mj"
-    folder = base / f"numba-{h.hexdigest()[:16]}"
+    folder = base / f"numba-{digest[:16]}"
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError:  # read-only home: numba falls back to its own locations

@@ -71,11 +71,10 @@ def compute_metrics(result: RunResult, scenario: Scenario) -> dict[str, Any]:
     outside_apf = np.any((d_adj <= apf.d_min) | (d_adj >= apf.d_max), axis=1)
     per_obstacle = [_f(d_obs[:, :, k].min()) for k in range(d_obs.shape[-1])]
     centroid_end = a["q"][-1, :, :2].mean(axis=0)
-    from .reference import ReferenceCurve
-
     ref = scenario.reference
-    end = ReferenceCurve.from_points(ref.points, degree=ref.degree, speed=ref.speed,
-                                     traverse_time=ref.traverse_time).end_point
+    pts = np.asarray(ref.points, dtype=float)
+    coeffs = np.polyfit(pts[:, 0], pts[:, 1], len(pts) - 1 if ref.degree is None else ref.degree)
+    end = np.array([pts[-1, 0], np.polyval(coeffs, pts[-1, 0])])  # where p_a(t) comes to rest
     m: dict[str, Any] = {
         "scenario": scenario.name,
         "plant": result.meta.get("plant"),

@@ -119,30 +119,42 @@ class PaperReport:
         from .figures import run_figures
         from .result import RunResult
 
-        tasks = [("paper", self.overrides, plant, c, self.out / "fixed" / plant / c)
-                 for plant in self.plants for c in ("arc", "lqr")]
+        # on MuJoCo the default realization and the faithful one (u = T⁺τ) side by side
+        setups = [(plant, tag, extra) for plant in self.plants for tag, extra in (
+            [("", ())] if plant == "analytic" else [("", ()), ("paper-realization", ("mujoco.realization=paper",))])]
+        tasks, where = [], []
+        for plant, tag, extra in setups:
+            group = plant + (f"-{tag}" if tag else "")
+            for c in ("arc", "lqr"):
+                tasks.append(("paper", self.overrides + tuple(extra), plant, c, self.out / "fixed" / group / c))
+                where.append(group)
         metrics = _map(pool, _full_run, tasks)
         rows, figs = [], {}
         scenario = _scenario("paper", self.overrides)
-        for plant in self.plants:
-            ms = [m for m, t in zip(metrics, tasks, strict=True) if t[2] == plant]
+        for group in dict.fromkeys(where):
+            ms = [m for m, g in zip(metrics, where, strict=True) if g == group]
             results = [RunResult.load(m["folder"]) for m in ms if m["status"] != "failed"]
             if results:
-                paths = run_figures(self.out / "fixed" / plant, scenario, results)
-                figs[plant] = [p.relative_to(self.out).as_posix() for p in paths]
+                paths = run_figures(self.out / "fixed" / group, scenario, results)
+                figs[group] = [p.relative_to(self.out).as_posix() for p in paths]
             for m in ms:
-                rows.append({"plant": plant, **{k: m.get(k) for k in (
+                rows.append({"plant": group, "realization": m.get("realization"), **{k: m.get(k) for k in (
                     "controller", "status", "completed", "course_completed", "W_beta_mean", "W_d",
                     "min_obstacle_distance", "min_pair_distance", "adjacent_distance_min", "adjacent_distance_max",
                     "time_outside_barrier_bounds_s", "max_wheel_torque", "max_wheel_slip", "wall_time_s")},
                     "W_beta": m.get("W_beta"), "events": len(m.get("events", []))})
         self.results["fixed"] = {"runs": rows, "figures": figs}
-        cols = ["plant", "controller", "completed", "course_completed", "W_beta_mean", "W_d", "min_obstacle_distance",
-                "min_pair_distance", "adjacent_distance_min", "adjacent_distance_max", "time_outside_barrier_bounds_s",
-                "max_wheel_torque", "max_wheel_slip", "events"]
+        cols = ["plant", "controller", "completed", "course_completed", "W_beta_mean", "W_beta_ctrl_mean", "W_d",
+                "min_obstacle_distance", "min_pair_distance", "adjacent_distance_min", "adjacent_distance_max",
+                "time_outside_barrier_bounds_s", "max_wheel_torque", "max_wheel_slip", "events"]
+        for r, m in zip(rows, metrics, strict=True):
+            r["W_beta_ctrl_mean"] = m.get("W_beta_ctrl_mean")
         atomic_write_text(self.out / "fixed.csv", _csv(rows, cols))
         text = ["## Fixed spacing: ARC vs LQR (Figs. 4-17)", "",
-                _md_table(["plant", "controller", "completed", "course", "W^β mean [rad]", "W̄_d [m]",
+                "`course` = horizon reached, no contact, the swarm's centroid within 5 m of the curve's end. "
+                "W^β is Eq. 72 (ψ^a = atan2(f)); on MuJoCo `W^β ctrl` measures β against the controller's own "
+                "regularised heading reference.", "",
+                _md_table(["plant", "controller", "completed", "course", "W^β mean [rad]", "W^β ctrl", "W̄_d [m]",
                            "min obstacle [m]", "min pair [m]", "adjacent min [m]", "adjacent max [m]",
                            "outside bounds [s]", "max abs(u) [N m]", "max slip", "events"],
                           [[r[c] for c in cols] for r in rows]), ""]
@@ -322,6 +334,14 @@ DISCUSSION = """## What differs between the plants, and why
   The barrier's gains K_p = 12, K_d = 6 ask for about 10 m/s² right after t = 0 in the time-varying cases
   (d_f(0) = 5.5 m with a pair at 3.32 m), which no tire gives: with the paper's gains those runs fail on
   MuJoCo, with K_p = 2, K_d = 3 they complete inside the bounds.
+- **The robust gain cap decides Table 4 on MuJoCo.** A 1 kHz loop cannot hold ω(αΠ)² unbounded, so the
+  `lookahead` realization caps it at 50. With the cap binding, ARC-2 to ARC-4 give the same W^β and the
+  adaptive settings stop mattering; only ARC-1 (tiny α) stays below the cap and matches LQR.
+- **The faithful map (`paper` realization) is not hopeless with real motors.** With ideal torque sources
+  (no back-EMF) slipping wheels spin up without bound and the runs end in tip-overs and collisions; with the
+  motors' torque-speed envelope, ARC completes the course inside every bound (its strong yaw feedback keeps
+  the heading on atan2(f), so W^β is far lower than with `lookahead`), while LQR breaks the (2, 6) bound and
+  loses the course. The `lookahead` realization completes it with both controllers.
 - **Mass distribution.** MuJoCo's mass matrix of the chassis equals the `rigid` variant (M23 = −mℓ cos ψ), not
   the paper's printed M; the analytic plant reproduces the paper with the printed one.
 """

@@ -82,22 +82,9 @@ class ReferenceCurve:
         if speed is None:
             speed = length / float(traverse_time)
         ds = length / n_table
-
-        def dxds(x: float) -> float:
-            yp = np.polyval(dcoeffs, x)
-            return 1.0 / np.sqrt(1.0 + yp * yp)
-
-        xs = np.empty(n_table + 1)
-        xs[0] = x0
-        x = x0
-        for k in range(n_table):  # RK4 on dx/ds: one-off table build
-            k1 = dxds(x)
-            k2 = dxds(x + 0.5 * ds * k1)
-            k3 = dxds(x + 0.5 * ds * k2)
-            k4 = dxds(x + ds * k3)
-            x = x + ds * (k1 + 2 * k2 + 2 * k3 + k4) / 6.0
-            xs[k + 1] = x
-        dxs = np.array([dxds(v) for v in xs])
+        xs = arc_length_inverse(coeffs, dcoeffs, x0, x1, np.linspace(0.0, length, n_table + 1))
+        yp = np.polyval(dcoeffs, xs)
+        dxs = 1.0 / np.sqrt(1.0 + yp * yp)
         return cls(coeffs, np.asarray(dcoeffs, dtype=float), x0, x1, length, float(speed), ds, xs, dxs)
 
     def y(self, x):
@@ -122,12 +109,35 @@ class ReferenceCurve:
         return np.array([self.x1, float(self.y(self.x1))])
 
 
+_GAUSS = np.polynomial.legendre.leggauss(5)
+
+
+def _segment_lengths(dcoeffs: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """∫_a^b sqrt(1 + y'(x)²) dx for arrays of intervals, 5-point Gauss-Legendre (exact to rounding for the
+    short intervals used here)."""
+    g, w = _GAUSS
+    a, b = np.asarray(a)[..., None], np.asarray(b)[..., None]
+    x = 0.5 * (b - a) * g + 0.5 * (a + b)
+    yp = np.polyval(dcoeffs, x)
+    return np.sum(0.5 * (b - a) * w * np.sqrt(1.0 + yp * yp), axis=-1)
+
+
 def arc_length(coeffs: np.ndarray, x0: float, x1: float, n_intervals: int = 2000) -> float:
     """Arc length of y(x) on [x0, x1] by composite 5-point Gauss-Legendre quadrature."""
-    dcoeffs = np.polyder(coeffs)
-    g, w = np.polynomial.legendre.leggauss(5)
     edges = np.linspace(x0, x1, n_intervals + 1)
-    a, b = edges[:-1, None], edges[1:, None]
-    x = 0.5 * (b - a) * g[None, :] + 0.5 * (a + b)
-    yp = np.polyval(dcoeffs, x)
-    return float(np.sum(0.5 * (b - a) * w[None, :] * np.sqrt(1.0 + yp * yp)))
+    return float(np.sum(_segment_lengths(np.polyder(coeffs), edges[:-1], edges[1:])))
+
+
+def arc_length_inverse(coeffs: np.ndarray, dcoeffs: np.ndarray, x0: float, x1: float, s: np.ndarray,
+                       n_grid: int = 4096) -> np.ndarray:
+    """x(s) for the arc lengths ``s`` measured from x0: cumulative Gauss quadrature on a grid, linear
+    interpolation, then Newton steps on S(x) - s = 0 with S'(x) = sqrt(1 + y'²) (vectorised)."""
+    grid = np.linspace(x0, x1, n_grid + 1)
+    cum = np.concatenate([[0.0], np.cumsum(_segment_lengths(dcoeffs, grid[:-1], grid[1:]))])
+    x = np.interp(s, cum, grid)
+    for _ in range(4):
+        k = np.clip(np.searchsorted(grid, x, side="right") - 1, 0, n_grid - 1)
+        S = cum[k] + _segment_lengths(dcoeffs, grid[k], x)
+        yp = np.polyval(dcoeffs, x)
+        x = np.clip(x - (S - s) / np.sqrt(1.0 + yp * yp), x0, x1)
+    return x
