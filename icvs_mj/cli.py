@@ -25,22 +25,25 @@ def _add_run(sub):
 
 
 def cmd_run(args) -> int:
-    from .runner import prepare_output, run, summary_table
+    from .runner import check_names, prepare_output, run, summary_table
     from .scenario import load_scenario
 
     scenario = load_scenario(args.scenario, args.overrides)
     controllers = [c.strip() for c in args.controller.split(",")] if args.controller else [None]
+    for c in controllers:  # every name, before anything runs or is written
+        check_names(args.plant, c)
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{args.plant}"
     if len(controllers) == 1:
-        o = run(scenario, args.plant, controllers[0], out, force=args.force, figures=not args.no_figures,
-                recording=not args.no_recording)
+        o = _interruptible(lambda: run(scenario, args.plant, controllers[0], out, force=args.force,
+                                       figures=not args.no_figures, recording=not args.no_recording), out)
         print(summary_table(o.metrics))
         print(f"outputs in {out}")
         return 0
     prepare_output(out, args.force)
     results = []
     for c in controllers:
-        o = run(scenario, args.plant, c, out / c, figures=not args.no_figures, recording=not args.no_recording)
+        o = _interruptible(lambda c=c: run(scenario, args.plant, c, out / c, figures=not args.no_figures,
+                                           recording=not args.no_recording), out / c)
         print(summary_table(o.metrics))
         print()
         results.append(o.result)
@@ -50,6 +53,24 @@ def cmd_run(args) -> int:
         run_figures(out, scenario, results)
     print(f"outputs in {out} ({', '.join(controllers)} in subfolders; overlay figures at the top)")
     return 0
+
+
+def _interruptible(fn, out: Path):
+    """``fn()``; on Ctrl-C say what runner.run wrote before re-raising (see ``runner.write_outputs``)."""
+    import json
+
+    try:
+        return fn()
+    except KeyboardInterrupt:
+        try:
+            m = json.loads((out / "metrics.json").read_text())
+        except (OSError, ValueError):
+            m = None  # interrupted before anything was written
+        if m is not None:
+            pending = f", not written: {', '.join(m['outputs_pending'])}" if m.get("outputs_pending") else ""
+            print(f"icvs-mj: outputs in {out} (completed: {str(m.get('completed')).lower()}, interrupted: "
+                  f"{str(m.get('interrupted')).lower()}{pending})", file=sys.stderr)
+        raise
 
 
 def _positive_int(text: str) -> int:
@@ -82,13 +103,22 @@ def _add_scan(sub):
                    help="run on a dask.distributed scheduler, e.g. tcp://10.0.0.5:8786 (pip install icvs-mj[dask])")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-figure", action="store_true", help="do not write scan.png")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite the scan.json/csv/png of an earlier scan in --out (its run cache is kept)")
     p.set_defaults(func=cmd_scan)
 
 
 def cmd_scan(args) -> int:
+    from .errors import OutputExistsError
     from .sweep import make_executor, scan
 
     out = Path(args.out) if args.out else Path("runs") / f"scan-{Path(args.scenario).stem}-{args.plant}"
+    if out.exists() and not out.is_dir():
+        raise OutputExistsError(f"output path {out} exists and is not a folder")
+    if (out / "scan.json").exists() and not args.force:
+        raise OutputExistsError(f"output folder {out} already holds a scan; pass --force to overwrite its scan.json, "
+                                "scan.csv and scan.png (the run cache is kept, so finished runs are not redone) "
+                                "or choose another --out")
     executor = make_executor(args.dask) if args.dask else None
     try:
         res = scan(args.scenario, args.params, plant=args.plant, controller=args.controller,
@@ -123,8 +153,11 @@ def cmd_scene(args) -> int:
 
     scenario = load_scenario(args.scenario, args.overrides)
     out = Path(args.out)
+    if out.is_dir():
+        raise OutputExistsError(f"{out} is a folder; give the MJCF file to write, e.g. -o {out / 'scene.xml'}")
     if out.exists() and not args.force:
         raise OutputExistsError(f"{out} exists; pass --force to overwrite it")
+    out.parent.mkdir(parents=True, exist_ok=True)
     plant = MuJoCoPlant(scenario)
     write_scene_xml(plant.spec, out)
     print(f"wrote {out}: {scenario.n_vehicles} vehicles, {len(scenario.obstacles)} obstacles "
@@ -201,9 +234,11 @@ def _add_compare(sub):
 
 def cmd_compare(args) -> int:
     from .compare import compare, format_summary
+    from .runner import check_names
     from .scenario import load_scenario
 
     scenario = load_scenario(args.scenario, args.overrides)
+    check_names("mujoco", args.controller)
     out = Path(args.out) if args.out else Path("runs") / f"compare-{scenario.name}"
     summary = compare(scenario, args.controller, out, force=args.force)
     print(format_summary(summary))
@@ -230,6 +265,10 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except ICVSError as exc:
         print(f"icvs-mj: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # an output that cannot be written (no space, no permission, a file in the way)
+        where = f" {exc.filename}" if exc.filename else ""
+        print(f"icvs-mj: error: cannot write or read{where}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("icvs-mj: interrupted", file=sys.stderr)

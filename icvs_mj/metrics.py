@@ -22,15 +22,33 @@ def _f(x) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def _min(a: np.ndarray) -> float | None:
+    """The smallest finite entry of ``a``; None when there is none (an empty run, or only non-finite)."""
+    a = np.asarray(a, dtype=float)
+    a = a[np.isfinite(a)]
+    return float(a.min()) if a.size else None
+
+
+def _max(a: np.ndarray) -> float | None:
+    a = np.asarray(a, dtype=float)
+    a = a[np.isfinite(a)]
+    return float(a.max()) if a.size else None
+
+
+def _last(a: np.ndarray) -> np.ndarray:
+    """The last sample of ``a`` (K, ...), NaN for a run without samples."""
+    return a[-1] if len(a) else np.full(a.shape[1:], np.nan)
+
+
 def accumulated_constraint_error(result: RunResult) -> np.ndarray:
     """W_i^β = ∫_0^T |ψ̇_i + λ_a (ψ_i - ψ_i^a)| dt (Eq. 72), per vehicle, from the plant's own quadrature."""
-    return result.arrays["W_beta_cum"][-1]
+    return _last(result.arrays["W_beta_cum"])
 
 
 def averaged_distance_error(result: RunResult) -> float:
     """W̄_d = 1/(N T) Σ_k ∫_0^T |d_k - d_f| dt (Eq. 73) over the ring pairs, T the simulated time."""
-    wd = result.arrays["W_d_cum"][-1]
-    T = float(result.arrays["t"][-1])
+    wd = _last(result.arrays["W_d_cum"])
+    T = float(result.arrays["t"][-1]) if result.arrays["t"].size else 0.0
     return float(np.sum(wd) / (wd.size * T)) if T > 0 else float("nan")
 
 
@@ -69,8 +87,9 @@ def compute_metrics(result: RunResult, scenario: Scenario) -> dict[str, Any]:
     lo, hi = d_f - sp.error_bound, d_f + sp.error_bound
     outside_barrier = np.any((d_adj <= lo[:, None]) | (d_adj >= hi[:, None]), axis=1)
     outside_apf = np.any((d_adj <= apf.d_min) | (d_adj >= apf.d_max), axis=1)
-    per_obstacle = [_f(d_obs[:, :, k].min()) for k in range(d_obs.shape[-1])]
-    centroid_end = a["q"][-1, :, :2].mean(axis=0)
+    per_obstacle = [_min(d_obs[:, :, k]) for k in range(d_obs.shape[-1])]
+    centroid_end = _last(a["q"])[:, :2].mean(axis=0)
+    min_obstacle, min_pair = _min(d_obs), _min(pairs)
     ref = scenario.reference
     pts = np.asarray(ref.points, dtype=float)
     coeffs = np.polyfit(pts[:, 0], pts[:, 1], len(pts) - 1 if ref.degree is None else ref.degree)
@@ -84,13 +103,13 @@ def compute_metrics(result: RunResult, scenario: Scenario) -> dict[str, Any]:
         "completed": bool(result.meta.get("completed", False)),
         "t_end": _f(t[-1]) if t.size else 0.0,
         "W_beta": [_f(w) for w in W],
-        "W_beta_mean": _f(np.mean(W)),
+        "W_beta_mean": _f(np.mean(W)) if W.size else None,
         "W_d": _f(averaged_distance_error(result)),
-        "min_obstacle_distance": _f(d_obs.min()) if d_obs.size else None,
+        "min_obstacle_distance": min_obstacle,
         "min_obstacle_distance_per_obstacle": per_obstacle,
-        "min_pair_distance": _f(pairs.min()),
-        "adjacent_distance_min": _f(d_adj.min()),
-        "adjacent_distance_max": _f(d_adj.max()),
+        "min_pair_distance": min_pair,
+        "adjacent_distance_min": _min(d_adj),
+        "adjacent_distance_max": _max(d_adj),
         "time_outside_barrier_bounds_s": time_outside(t, outside_barrier),
         "time_outside_apf_bounds_s": time_outside(t, outside_apf),
         "max_active_vehicles": int(activation_count(result, apf.do_max).max()) if t.size else 0,
@@ -98,10 +117,10 @@ def compute_metrics(result: RunResult, scenario: Scenario) -> dict[str, Any]:
         "course_completed": bool(result.meta.get("completed", False)
                                  and np.linalg.norm(centroid_end - end) < COURSE_END_RADIUS
                                  and not any(e.kind == "collision" for e in result.events)),
-        "max_wheel_torque": _f(np.abs(a["u"]).max()) if a["u"].size else None,
+        "max_wheel_torque": _max(np.abs(a["u"])),
         "safety": {
-            "obstacle_clearance_held": bool(d_obs.size == 0 or d_obs.min() > apf.do_min),
-            "pair_clearance_held": bool(pairs.min() > apf.d_min),
+            "obstacle_clearance_held": bool(min_obstacle is None or min_obstacle > apf.do_min),
+            "pair_clearance_held": bool(min_pair is None or min_pair > apf.d_min),
             "adjacent_bounds_held": bool(not outside_apf.any()),
         },
         "events": [e.to_dict() for e in result.events],
@@ -111,10 +130,14 @@ def compute_metrics(result: RunResult, scenario: Scenario) -> dict[str, Any]:
         if key in result.meta:
             m[key] = result.meta[key]
     if "W_beta_ctrl_cum" in a:  # MuJoCo: β against the controller's own (regularised) heading reference
-        m["W_beta_ctrl"] = [_f(w) for w in a["W_beta_ctrl_cum"][-1]]
-        m["W_beta_ctrl_mean"] = _f(np.mean(a["W_beta_ctrl_cum"][-1]))
+        w_ctrl = _last(a["W_beta_ctrl_cum"])
+        m["W_beta_ctrl"] = [_f(w) for w in w_ctrl]
+        m["W_beta_ctrl_mean"] = _f(np.mean(w_ctrl)) if w_ctrl.size else None
     if "wheel_slip" in a:
-        m["max_wheel_slip"] = _f(np.abs(a["wheel_slip"]).max())
-        m["max_lateral_slip_speed"] = _f(np.abs(a["lateral_slip"]).max())
+        slip = np.abs(a["wheel_slip"])
+        m["max_wheel_slip"] = _max(slip)
+        m["wheel_slip_p99"] = _f(np.percentile(slip, 99)) if slip.size else None
+        m["time_wheel_slip_over_10pct_s"] = time_outside(t, np.any(slip > 0.1, axis=(1, 2)))
+        m["max_lateral_slip_speed"] = _max(np.abs(a["lateral_slip"]))
         m["barrier_events"] = [e.to_dict() for e in result.events if e.kind == "barrier"]
     return m

@@ -87,8 +87,8 @@ ACTIVATION_COLOR = (70, 130, 200)
 
 _COMPONENTS = ("x", "y", "psi")
 _COMPONENT_LABEL = {"x": "x", "y": "y", "psi": "ψ"}
-_EVENT_LEVEL = {"barrier": "WARN", "interrupted": "WARN", "collision": "ERROR", "solver": "ERROR",
-                "instability": "ERROR", "nonfinite": "ERROR"}
+_EVENT_LEVEL = {"barrier": "WARN", "barrier_clamp": "WARN", "interrupted": "WARN", "collision": "ERROR",
+                "solver": "ERROR", "instability": "ERROR", "nonfinite": "ERROR", "tipped": "ERROR", "diverged": "ERROR"}
 
 
 def vehicle_color(i: int) -> tuple[int, int, int]:
@@ -435,7 +435,7 @@ def _log_events(rec: rr.RecordingStream, result: RunResult) -> None:
             who.append(icv(e.vehicle))
         if e.pair is not None:
             who.append(f"pair {e.pair[0] + 1}–{e.pair[1] + 1}")
-        val = f" (value {e.value:.6g})" if e.value is not None else ""
+        val = f" (value {e.value:.6g})" if e.value is not None and math.isfinite(e.value) else ""
         times.append(float(e.time) if math.isfinite(e.time) else t_end)
         texts.append(f"[{e.kind}] {' '.join(who) + ': ' if who else ''}{e.message}{val}")
         levels.append(event_level(e.kind))

@@ -63,8 +63,8 @@ class Event:
             d["vehicle"] = int(self.vehicle)
         if self.pair is not None:
             d["pair"] = [int(self.pair[0]), int(self.pair[1])]
-        if self.value is not None:
-            d["value"] = float(self.value) if np.isfinite(self.value) else str(self.value)
+        if self.value is not None and np.isfinite(self.value):  # strict JSON: a non-finite value is left out
+            d["value"] = float(self.value)
         return d
 
     @classmethod
@@ -103,12 +103,16 @@ class RunResult:
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         tmp = folder / "result.npz.tmp"
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **self.arrays)
-        os.replace(tmp, folder / "result.npz")
-        atomic_write_text(folder / "result.json",
-                          json.dumps({"meta": self.meta, "events": [e.to_dict() for e in self.events]},
-                                     indent=2, default=_json_default))
+        try:
+            with open(tmp, "wb") as fh:
+                np.savez_compressed(fh, **self.arrays)
+            os.replace(tmp, folder / "result.npz")
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        info = {"meta": self.meta, "events": [e.to_dict() for e in self.events]}
+        atomic_write_text(folder / "result.json", json.dumps(_finite(info), indent=2, allow_nan=False,
+                                                             default=_json_default))
 
     @classmethod
     def load(cls, folder: str | os.PathLike) -> RunResult:
@@ -117,6 +121,19 @@ class RunResult:
             arrays = {k: z[k] for k in z.files}
         info = json.loads((folder / "result.json").read_text())
         return cls(arrays, info["meta"], [Event.from_dict(e) for e in info["events"]])
+
+
+def _finite(o: Any) -> Any:
+    """``o`` with every non-finite float (numpy's too) replaced by None, for strict JSON."""
+    if isinstance(o, np.generic | np.ndarray):
+        o = o.tolist()
+    if isinstance(o, float) and not np.isfinite(o):
+        return None
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_finite(v) for v in o]
+    return o
 
 
 def _json_default(o: Any) -> Any:
@@ -133,5 +150,9 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file and a rename, so a reader never sees half."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise

@@ -17,9 +17,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import OutputExistsError
+import numpy as np
+
+from .errors import ICVSError, OutputExistsError
 from .metrics import compute_metrics
-from .plants import get_plant
+from .plants import PLANTS, get_plant
 from .result import RunResult, atomic_write_text
 from .scenario import Scenario
 
@@ -38,7 +40,25 @@ def versions() -> dict[str, str]:
             "scipy": scipy.__version__, "python": platform.python_version()}
 
 
+class UnknownNameError(ICVSError, ValueError):
+    """An unknown plant or controller name (a ValueError too, for callers that catch that)."""
+
+
+def check_names(plant: str, controller: str | None = None) -> None:
+    """Fail with a did-you-mean before anything runs when ``plant`` or ``controller`` is not a known name
+    (``controller=None`` is the scenario's, which the scenario loader has checked)."""
+    from .constraint_following import CONTROLLERS
+    from .scenario import _did_you_mean
+
+    for kind, name, known in (("plant", plant, PLANTS), ("controller", controller, CONTROLLERS)):
+        if name is not None and name not in known:
+            raise UnknownNameError(f"unknown {kind} {name!r}{_did_you_mean(name, known)}; choose one of "
+                                   f"{', '.join(sorted(known))}")
+
+
 def _json_safe(o: Any) -> Any:
+    if isinstance(o, np.generic | np.ndarray):
+        o = o.tolist()
     if isinstance(o, float) and not math.isfinite(o):
         return None
     if isinstance(o, dict):
@@ -89,6 +109,7 @@ def simulate(scenario: Scenario, plant: str = "analytic", controller: str | None
 def run(scenario: Scenario, plant: str = "analytic", controller: str | None = None, out: str | Path | None = None,
         *, force: bool = False, figures: bool = True, recording: bool = True) -> RunOutput:
     """Simulate, compute the metrics and (with ``out``) write every output file."""
+    check_names(plant, controller)
     folder = prepare_output(out, force) if out is not None else None
     result = simulate(scenario, plant, controller)
     metrics = compute_metrics(result, scenario)
@@ -104,22 +125,34 @@ def run(scenario: Scenario, plant: str = "analytic", controller: str | None = No
 
 def write_outputs(folder: Path, scenario: Scenario, result: RunResult, metrics: dict[str, Any], *,
                   figures: bool, recording: bool) -> None:
+    """The result, scenario.json and metrics.json first, then run.rrd and the figures.  Until those are
+    written metrics.json lists them in ``outputs_pending``, so a Ctrl-C (or a crash) while they are
+    written leaves the numbers and says what is missing; the final metrics.json has no such key."""
     from .scenario import scenario_to_dict
 
     result.save(folder)
     write_json(folder / "scenario.json", scenario_to_dict(scenario))
-    if recording:
-        from .recording import write_recording
+    figures = figures and bool(result.arrays["t"].size)  # a run stopped before its first sample: nothing to plot
+    pending = [name for name, wanted in (("run.rrd", recording), ("figures", figures)) if wanted]
+    write_json(folder / "metrics.json", {**metrics, "outputs_pending": pending} if pending else metrics)
+    try:
+        if recording:
+            from .recording import write_recording
 
-        t0 = time.perf_counter()
-        write_recording(folder / "run.rrd", scenario, result, metrics)
-        metrics["recording_wall_time_s"] = time.perf_counter() - t0
-    if figures:
-        from .figures import run_figures
+            t0 = time.perf_counter()
+            write_recording(folder / "run.rrd", scenario, result, metrics)
+            metrics["recording_wall_time_s"] = time.perf_counter() - t0
+            pending.remove("run.rrd")
+        if figures:
+            from .figures import run_figures
 
-        t0 = time.perf_counter()
-        metrics["figures"] = [p.name for p in run_figures(folder, scenario, [result])]
-        metrics["figures_wall_time_s"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            metrics["figures"] = [p.name for p in run_figures(folder, scenario, [result])]
+            metrics["figures_wall_time_s"] = time.perf_counter() - t0
+            pending.remove("figures")
+    except KeyboardInterrupt:
+        write_json(folder / "metrics.json", {**metrics, "outputs_pending": pending})
+        raise
     write_json(folder / "metrics.json", metrics)
 
 
@@ -152,7 +185,9 @@ def summary_table(metrics: dict[str, Any]) -> str:
         ("max wheel torque [N m]", fmt(metrics.get("max_wheel_torque"))),
     ]
     if "max_wheel_slip" in metrics:
-        rows.append(("max wheel slip", fmt(metrics["max_wheel_slip"])))
+        rows.append(("wheel slip: max / p99 / time > 10 %",
+                     f"{fmt(metrics['max_wheel_slip'])} / {fmt(metrics['wheel_slip_p99'])} / "
+                     f"{fmt(metrics['time_wheel_slip_over_10pct_s'])} s"))
         rows.append(("barrier events", str(len(metrics.get("barrier_events", [])))))
     rows.append(("events", str(len(metrics["events"]))))
     rows.append(("wall time [s]", fmt(metrics["wall_time_s"])))

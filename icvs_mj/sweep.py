@@ -9,7 +9,8 @@ results are small and cheap to move between processes or machines.  Every run th
 Finished records are cached as ``<key>.json`` in a cache folder (written atomically by the submitting
 process, so remote workers need no shared disk); a repeated or interrupted sweep simulates only the keys
 that are missing.  The key (:func:`run_key`) hashes the scenario without ``name`` and ``description``
-(they do not change a result), the plant, the resolved controller and the package version.  The key does
+(they do not change a result), the plant, the resolved controller, the package version and the versions of
+numpy, scipy, numba (and mujoco for the MuJoCo plant); every record carries ``versions``.  The key does
 not see code changes made without a version bump: use a fresh cache folder after changing the dynamics.
 
 :func:`scan` runs a 1- or 2-parameter grid (``--param control.Kp=5:40:6``), writes ``scan.json``,
@@ -83,18 +84,32 @@ CSV_METRICS = ("W_d", "W_beta_mean", "min_obstacle_distance", "min_pair_distance
 # ----------------------------------------------------------------------------------------------------------
 
 
+def dependency_versions(plant: str) -> dict[str, str]:
+    """The versions of the numerical libraries a run on ``plant`` depends on (part of its cache key, so an
+    upgrade of one of them is not answered from the cache)."""
+    import numba
+    import scipy
+
+    out = {"numpy": np.__version__, "scipy": scipy.__version__, "numba": numba.__version__}
+    if plant == "mujoco":
+        import mujoco
+
+        out["mujoco"] = mujoco.__version__
+    return out
+
+
 def run_key(scenario: Scenario, plant: str, controller: str | None = None) -> str:
     """The cache key of one run: sha256 (hex) of the canonical JSON of the scenario without ``name`` and
-    ``description``, the plant, the resolved controller (``controller`` or the scenario's) and the package
-    version.  ``control.controller`` is replaced by the resolved name, so "the scenario's default arc" and
-    "arc given explicitly" share a key."""
+    ``description``, the plant, the resolved controller (``controller`` or the scenario's), the package
+    version and :func:`dependency_versions`.  ``control.controller`` is replaced by the resolved name, so
+    "the scenario's default arc" and "arc given explicitly" share a key."""
     resolved = controller or scenario.control.controller
     tree = scenario_to_dict(scenario)
     tree.pop("name", None)
     tree.pop("description", None)
     tree.setdefault("control", {})["controller"] = resolved
     payload = {"format": CACHE_FORMAT, "icvs_mj": __version__, "plant": plant, "controller": resolved,
-               "scenario": tree}
+               "scenario": tree, "versions": dependency_versions(plant)}
     text = json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=True)
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
@@ -153,8 +168,10 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
         record = _failed(spec, exc, **where)
     else:
         record = dict(metrics)
+        from .runner import versions
+
         record.update(key=spec.key, label=spec.label, plant=spec.plant, controller=spec.resolved_controller,
-                      status="ok" if metrics.get("completed") else "incomplete", **where)
+                      status="ok" if metrics.get("completed") else "incomplete", versions=versions(), **where)
     record["run_wall_time_s"] = time.perf_counter() - start
     return _json_safe(record)
 
@@ -754,7 +771,8 @@ def plot_scan(result: ScanResult, metric: str | None = None):
         ax3.legend(loc="upper left")
     ax3.set_xlabel(p1)
     ax3.set_ylabel(p2)
-    ax3.set_zlabel(m)
+    ax3.set_zlabel(m, labelpad=10)
+    ax3.set_box_aspect(None, zoom=0.88)  # room for the z label inside the panel
     if xt:
         ax3.set_xticks(x, xt)
     if yt:
@@ -773,7 +791,8 @@ def plot_scan(result: ScanResult, metric: str | None = None):
         if failed[i, j]:
             axh.add_patch(matplotlib.patches.Rectangle((i - 0.5, j - 0.5), 1, 1, fill=False, hatch="xx",
                                                        edgecolor="red", lw=0))
-            axh.text(i, j, "failed", ha="center", va="center", color="red", fontsize=8, weight="bold")
+            axh.text(i, j, "failed", ha="center", va="center", color="red", fontsize=8, weight="bold",
+                     bbox={"facecolor": "white", "edgecolor": "none", "pad": 1.5})
             continue
         v = vals[i, j]
         text = ("n/a" if math.isnan(v) else f"{v:.3g}") + ("*" if incomplete[i, j] else "")
@@ -807,17 +826,14 @@ def write_scan(result: ScanResult, out: str | os.PathLike, *, figure: bool = Tru
 
 def _check_names(plant: str, controller: str | None) -> None:
     """Unknown plant/controller names fail once, here, instead of as a grid of failed runs."""
-    from .constraint_following import CONTROLLERS
     from .plants import get_plant
+    from .runner import check_names
 
+    check_names(plant, controller)
     try:
         get_plant(plant)
-    except ValueError as exc:
-        raise ICVSError(str(exc)) from None
     except ImportError as exc:
         raise ICVSError(f"plant {plant!r} is not available: {exc}") from None
-    if controller is not None and controller not in CONTROLLERS:
-        raise ICVSError(f"unknown controller {controller!r}; choose one of {sorted(CONTROLLERS)}")
 
 
 def scan(scenario_path: str | os.PathLike, params: Sequence[str | tuple[str, Sequence[Any]]], *,
@@ -827,7 +843,8 @@ def scan(scenario_path: str | os.PathLike, params: Sequence[str | tuple[str, Seq
          retry_failed: bool = False, figure: bool = True) -> ScanResult:
     """Run the 1- or 2-parameter grid ``params`` of the scenario file (with ``base_overrides`` applied
     first) and, with ``out``, write scan.json, scan.csv and scan.png there.  ``cache_dir`` defaults to
-    ``out/.icvs-cache`` (no cache without either).  See :func:`run_many` for ``executor``/``workers``."""
+    ``out/.icvs-cache`` (no cache without either).  See :func:`run_many` for ``executor``/``workers``; the
+    default pool spawns fresh interpreters, so a script calling this needs ``if __name__ == "__main__":``."""
     start = time.perf_counter()
     source = str(scenario_path)
     base = load_scenario(scenario_path, base_overrides)

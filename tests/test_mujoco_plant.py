@@ -40,7 +40,7 @@ def test_paper_course_completed_without_contact(mujoco_runs, paper_scenario, nam
     assert m["time_outside_barrier_bounds_s"] == 0.0 and m["barrier_events"] == []
     assert all(np.isfinite(a).all() for a in r.arrays.values())
     # contact physics: wheels roll (small slip while moving), the axle barely slides sideways
-    assert m["max_lateral_slip_speed"] < 0.5
+    assert m["max_lateral_slip_speed"] < 0.5 and m["wheel_slip_p99"] < 0.02  # rolling, not skidding
     assert m["max_wheel_torque"] <= paper_scenario.mujoco.torque_limit + 1e-9
 
 
@@ -97,7 +97,7 @@ def test_cli_mujoco_run_and_scene(tmp_path, capsys):
                 "adjacent_distance_max", "completed", "events", "wall_time_s", "max_wheel_slip", "barrier_events"):
         assert key in m, key
     assert m["plant"] == "mujoco"
-    assert "max wheel slip" in capsys.readouterr().out
+    assert "wheel slip: max / p99" in capsys.readouterr().out
     xml = tmp_path / "scene.xml"
     assert main(["scene", str(SCENARIOS / "paper.toml"), "-o", str(xml)]) == 0
     model = mujoco.MjModel.from_xml_path(str(xml))

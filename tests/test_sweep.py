@@ -249,7 +249,9 @@ def test_interrupt_keeps_finished_runs_and_reraises(short_scenario, tmp_path):
     first = RunSpec(short_scenario, "nonexistent", None, "first")  # fails at once: nothing to simulate
     second = RunSpec(short_scenario, "nonexistent", "lqr", "second")
     ex = OneDoneOneHanging()
-    # a real SIGINT to the main thread (as Ctrl-C would send) while the sweep waits for `second`
+    # a real SIGINT to the main thread (as Ctrl-C would send) while the sweep waits for `second`; a process
+    # started in the background inherits SIGINT as ignored, so install Python's handler for the test
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     timer = threading.Timer(0.5, signal.pthread_kill, (threading.main_thread().ident, signal.SIGINT))
     timer.start()
     try:
@@ -257,6 +259,7 @@ def test_interrupt_keeps_finished_runs_and_reraises(short_scenario, tmp_path):
             run_many([first, second], executor=ex, cache_dir=tmp_path, progress=False)
     finally:
         timer.cancel()
+        signal.signal(signal.SIGINT, previous)
     assert RunCache(tmp_path).load(first.key)["label"] == "first"  # what finished is kept
     assert RunCache(tmp_path).load(second.key) is None
     assert ex.futures[1].cancelled()  # what was pending is cancelled

@@ -30,6 +30,8 @@ from ..spacing import reference_distance
 from .base import CommandLog, Progress, assemble, base_meta, collision_events, samples
 
 METHODS = {"BDF": BDF, "Radau": Radau, "LSODA": LSODA}
+#: what a scipy step raises instead of reporting failure when the state or its Jacobian is not finite
+SOLVER_ERRORS = (ArithmeticError, ValueError)
 
 
 @njit(cache=True)
@@ -69,6 +71,22 @@ def ring_margin(y, n, df, ebar):
         if e > worst:
             worst, kk, dk = e, k, d
     return ebar - worst, kk, dk
+
+
+STATE_PARTS = ("q", "qd", "alpha", "W_beta", "W_d")
+
+
+def nonfinite_event(t: float, y: np.ndarray, n: int) -> Event:
+    """The "nonfinite" event of the first non-finite entry of the state vector y (see the module docstring)."""
+    i = int(np.flatnonzero(~np.isfinite(y))[0])
+    if i < 6 * n:
+        part, vehicle = STATE_PARTS[i // (3 * n)], (i % (3 * n)) // 3
+        what = f"{part}[{('x', 'y', 'psi')[i % 3]}]"
+    else:
+        part, vehicle = STATE_PARTS[2 + (i - 6 * n) // n], (i - 6 * n) % n
+        what = part
+    return Event(t, "nonfinite", f"the state became non-finite: {what} of vehicle {vehicle} is {y[i]}",
+                 vehicle=vehicle, value=None)
 
 
 class AnalyticPlant:
@@ -146,21 +164,29 @@ class AnalyticPlant:
         events: list[Event] = []
         status = "completed"
         self.nfev = 0
-        solver = method(self.rhs_function(controller), 0.0, ys[0].copy(), sim.horizon, rtol=sim.rtol,
-                        atol=sim.atol, max_step=sim.max_step)
         try:
             with np.errstate(all="ignore"):
+                try:
+                    solver = method(self.rhs_function(controller), 0.0, ys[0].copy(), sim.horizon, rtol=sim.rtol,
+                                    atol=sim.atol, max_step=sim.max_step)
+                except SOLVER_ERRORS as exc:
+                    status = "solver"
+                    events.append(Event(0.0, "solver", f"{sim.solver} could not start: {type(exc).__name__}: {exc}"))
+                    return t_out[:k], ys[:k], events, status
                 while solver.status == "running":
                     t_old = solver.t
-                    msg = solver.step()
+                    try:
+                        msg = solver.step()
+                    except SOLVER_ERRORS as exc:  # e.g. lu_factor of a non-finite Newton matrix
+                        solver.status, msg = "failed", f"{type(exc).__name__}: {exc}"
                     if solver.status == "failed":
                         status = "solver"
-                        events.append(Event(float(solver.t), "solver", f"{sim.solver} failed at t = {solver.t:.6g} s: "
+                        events.append(Event(float(t_old), "solver", f"{sim.solver} failed at t = {t_old:.6g} s: "
                                             f"{msg}"))
                         break
                     if not np.all(np.isfinite(solver.y)):
                         status = "nonfinite"
-                        events.append(Event(float(solver.t), "nonfinite", "the state became non-finite"))
+                        events.append(nonfinite_event(float(solver.t), solver.y, n))
                         break
                     dense = solver.dense_output()
                     t_new = solver.t

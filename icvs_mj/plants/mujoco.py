@@ -16,6 +16,10 @@ Failure is data: a non-finite state or torque, a MuJoCo warning (instability), a
 far from the swarm's guidance (divergence) or, with ``stop_on_collision``, a contact of two vehicle envelopes
 or of a vehicle envelope with an obstacle ends the run with an event; an adjacent distance leaving the
 paper's bounds (the barrier broken) is recorded as an event and the run goes on with the barrier clamped.
+MuJoCo's warning counters are checked after every physics call: on a bad qpos/qvel/qacc MuJoCo resets the
+data (``mj_resetData``, time included), so the run stops at the last valid state rather than record the
+reset as a continuation.  A non-finite sample is not stored.  Without ``stop_on_collision`` the first
+contact of each vehicle pair and of each vehicle with each obstacle is an event and the run goes on.
 """
 
 from __future__ import annotations
@@ -49,10 +53,11 @@ DIVERGED_M = 60.0  # a vehicle this far from the attraction point has left the c
 
 
 @njit(cache=True)
-def read_planar_state(qpos, qvel, qadr, vadr, wdof, prev_yaw, q, qd, wheel_rate, pose, tilt):
+def read_planar_state(qpos, qvel, qadr, vadr, wdof, prev_yaw, q, qd, wheel_rate, pose, tilt, wqpos=None,
+                      wheel_angle=None):
     """q, q̇ (N, 3) of every chassis from qpos/qvel; yaw unwrapped against ``prev_yaw`` (updated).
-    Also the wheel rates (N, 2), the full chassis pose [x, y, z, qw, qx, qy, qz] (N, 7) and the z component
-    of each chassis' z axis (tilt, N)."""
+    Also the wheel rates (N, 2), the full chassis pose [x, y, z, qw, qx, qy, qz] (N, 7), the z component
+    of each chassis' z axis (tilt, N) and, with ``wqpos`` (N, 2), the wheel angles (N, 2)."""
     for i in range(q.shape[0]):
         a = qadr[i]
         v = vadr[i]
@@ -72,6 +77,9 @@ def read_planar_state(qpos, qvel, qadr, vadr, wdof, prev_yaw, q, qd, wheel_rate,
         qd[i, 2] = r20 * qvel[v + 3] + r21 * qvel[v + 4] + r22 * qvel[v + 5]
         wheel_rate[i, 0] = qvel[wdof[i, 0]]
         wheel_rate[i, 1] = qvel[wdof[i, 1]]
+        if wqpos is not None:
+            wheel_angle[i, 0] = qpos[wqpos[i, 0]]
+            wheel_angle[i, 1] = qpos[wqpos[i, 1]]
         for k in range(7):
             pose[i, k] = qpos[a + k]
         tilt[i] = r22
@@ -117,9 +125,11 @@ def apply_inputs(u, ctrl, act, q, omega, xfrc, chassis, com_ahead, body_ids, bod
 
 
 @njit(cache=True)
-def monitor(q, qd, u, tilt, pa, envelope, obstacles, obstacle_r, lo, hi, outside, left, status):
+def monitor(q, qd, u, tilt, pa, envelope, obstacles, obstacle_r, lo, hi, outside, left, status, touched):
     """Per control step safety checks.  status (out): [code, vehicle or pair i, j, value].  code 0 = fine,
-    1 non-finite, 2 tipped, 3 diverged, 4 vehicle contact, 5 obstacle contact.  ``outside`` (N,) holds the
+    1 non-finite, 2 tipped, 3 diverged, 4 vehicle contact, 5 obstacle contact.  A contact is reported once
+    per vehicle pair (touched[i, j]) or vehicle and obstacle (touched[i, N + k]), the first new one of the
+    step, so a run that goes on through contacts sees each first contact once.  ``outside`` (N,) holds the
     distance of each ring pair that is outside (lo, hi) (0 when inside); ``left`` (N,) flags the pairs that
     have just left.  Returns how many just left."""
     n = q.shape[0]
@@ -143,14 +153,14 @@ def monitor(q, qd, u, tilt, pa, envelope, obstacles, obstacle_r, lo, hi, outside
     for i in range(n):
         for j in range(i + 1, n):
             d = math.hypot(q[i, 0] - q[j, 0], q[i, 1] - q[j, 1])
-            if d <= 2.0 * envelope:
+            if d <= 2.0 * envelope and status[0] == 0.0 and not touched[i, j]:
+                touched[i, j] = True
                 status[0], status[1], status[2], status[3] = 4.0, i, j, d
-                return 0
         for k in range(obstacles.shape[0]):
             d = math.hypot(q[i, 0] - obstacles[k, 0], q[i, 1] - obstacles[k, 1])
-            if d <= obstacle_r[k] + envelope:
+            if d <= obstacle_r[k] + envelope and status[0] == 0.0 and not touched[i, n + k]:
+                touched[i, n + k] = True
                 status[0], status[1], status[2], status[3] = 5.0, i, k, d
-                return 0
     count = 0
     for k in range(n):
         j = k + 1 if k + 1 < n else 0
@@ -182,11 +192,11 @@ def slip(q, qd, wheel_rate, r, lw, wheel_slip, lateral):
 
 
 @njit(cache=True)
-def control_step(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, qadr, vadr, wdof, act, chassis, com_ahead,
+def control_step(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, qadr, vadr, wdof, wqpos, act, chassis, com_ahead,
                  body_ids, body_count, mass0, inertia0, prm, kinds, obstacles, ref_xs, ref_dxs, ref_c, ref_dc, work,
                  real_kind, L, veh, limit, yaw_priority, unc, dist_amp, dist_cos, mon, obst_r, prev_yaw, q, qd, qc,
                  qdc, wheel_rate, pose, tilt, u, omega, alpha, alpha_used, tau, tau_g1, tau_g2, tau_s, tau_r,
-                 alpha_dot, beta, psi_a, f, xi, d_adj, W, integrand, outside, left, status):
+                 alpha_dot, beta, psi_a, f, xi, d_adj, W, integrand, outside, left, status, touched, wheel_angle):
     """One control period, everything but the physics: read the state, evaluate the controller on the
     realization's control points, realise τ as wheel torques, check safety, accumulate the metric
     integrals (trapezoid), advance α (explicit Euler) and write the inputs for the next physics steps.
@@ -196,7 +206,7 @@ def control_step(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, qadr, vadr,
     of clamped barrier pairs; status[0] != 0 asks the loop to stop (see ``monitor``), status[4] = pairs that
     just left the barrier's bounds."""
     n = q.shape[0]
-    read_planar_state(qpos, qvel, qadr, vadr, wdof, prev_yaw, q, qd, wheel_rate, pose, tilt)
+    read_planar_state(qpos, qvel, qadr, vadr, wdof, prev_yaw, q, qd, wheel_rate, pose, tilt, wqpos, wheel_angle)
     control_point_state(q, qd, L, qc, qdc)
     clamped = control_kernel(t, qc, qdc, alpha, prm, kinds, obstacles, ref_xs, ref_dxs, ref_c, ref_dc, tau,
                              tau_g1, tau_g2, tau_s, tau_r, alpha_dot, beta, psi_a, f, xi, d_adj, work)
@@ -211,7 +221,8 @@ def control_step(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, qadr, vadr,
     pa[0] = pax
     pa[1] = pay
     rv, ebar, lam, dt = mon[0], mon[1], mon[2], mon[3]
-    status[4] = monitor(q, qd, u, tilt, pa, rv, obstacles, obst_r, df - ebar, df + ebar, outside, left, status)
+    status[4] = monitor(q, qd, u, tilt, pa, rv, obstacles, obst_r, df - ebar, df + ebar, outside, left, status,
+                        touched)
     for i in range(n):
         j = i + 1 if i + 1 < n else 0
         b72 = qd[i, 2] + lam * wrap_angle(q[i, 2] - math.atan2(f[i, 1], f[i, 0]))
@@ -248,6 +259,25 @@ def stop_message(code: int, i: int, j: int, value: float, rv: float, obstacle_r:
         return f"vehicles {i} and {j} touch (centre distance {value:.3f} m <= 2 R_v = {2 * rv:g} m)"
     return (f"vehicle {i} touches obstacle {j} (centre distance {value:.3f} m <= R_o + R_v = "
             f"{obstacle_r[j] + rv:g} m)")
+
+
+def instability_event(idx: SceneIndex, warning, warn0: np.ndarray, t: float, dt: float) -> Event:
+    """The "instability" event of the MuJoCo warnings raised since ``warn0`` during the control period
+    starting at ``t``, naming the vehicle of the offending DOF, coordinate or actuator when there is one."""
+    new = np.flatnonzero(warning.number != warn0)
+    names = [mujoco.mjtWarning(k).name for k in new]
+    k = int(new[0])
+    info = int(warning.lastinfo[k])
+    starts = {mujoco.mjtWarning.mjWARN_BADQACC: idx.root_dof, mujoco.mjtWarning.mjWARN_BADQVEL: idx.root_dof,
+              mujoco.mjtWarning.mjWARN_BADQPOS: idx.root_qpos,
+              mujoco.mjtWarning.mjWARN_BADCTRL: idx.actuator[:, 0]}.get(mujoco.mjtWarning(k))
+    vehicle = None
+    if starts is not None and info >= starts[0]:
+        vehicle = int(np.searchsorted(starts, info, side="right") - 1)
+    who = f" (vehicle {vehicle}, index {info})" if vehicle is not None else ""
+    return Event(t, "instability", f"MuJoCo warning {', '.join(names)}{who} during the control period "
+                 f"[{t:.6g}, {t + dt:.6g}] s: the physics became unstable; the run stops at the last valid state "
+                 "(MuJoCo's automatic reset is not recorded)", vehicle=vehicle, value=None)
 
 
 class MuJoCoPlant:
@@ -309,12 +339,13 @@ class MuJoCoPlant:
 
         q, qd = np.zeros((n, 3)), np.zeros((n, 3))
         qc, qdc = np.zeros((n, 3)), np.zeros((n, 3))
-        wheel_rate, pose, tilt = np.zeros((n, 2)), np.zeros((n, 7)), np.zeros(n)
+        wheel_rate, pose, tilt, wheel_angle = np.zeros((n, 2)), np.zeros((n, 7)), np.zeros(n), np.zeros((n, 2))
         prev_yaw = s.q0()[:, 2].copy()
         u, omega = np.zeros((n, 2)), np.zeros((n, 3))
         alpha, alpha_used = controller.alpha0(), np.zeros(n)
         cmd = controller.new_command()
         outside, left, status = np.zeros(n), np.zeros(n, dtype=np.bool_), np.zeros(5)
+        touched = np.zeros((n, n + len(obst_r)), dtype=np.bool_)
         wslip, lat = np.zeros((n, 2)), np.zeros(n)
         W, integrand = np.zeros((3, n)), np.zeros((3, n))
         mon = np.array([rv, ebar, lam, dt, 1.0, mj.motor_no_load_speed])
@@ -326,13 +357,14 @@ class MuJoCoPlant:
                         self.vehicle.half_track])
         ref = controller.reference
         wheel_qpos = np.asarray(idx.wheel_qpos)
-        args_scene = (qadr, vadr, wdof, act, chassis, com_ahead, body_ids, body_count, mass0, inertia0)
+        args_scene = (qadr, vadr, wdof, wheel_qpos, act, chassis, com_ahead, body_ids, body_count, mass0, inertia0)
         args_ctrl = (controller.params, controller.kinds, controller.obstacles, ref.xs, ref.dxs, ref.coeffs,
                      ref.dcoeffs, controller._work)
         args_real = (real_kind, real.offset, veh, real.limit, getattr(real, "yaw_priority", False), unc_p,
                      dist_amp, dist_cos, mon, obst_r, prev_yaw, q, qd, qc, qdc, wheel_rate, pose, tilt, u, omega,
                      alpha, alpha_used, cmd.tau, cmd.tau_g1, cmd.tau_g2, cmd.tau_s, cmd.tau_r, cmd.alpha_dot,
-                     cmd.beta, cmd.psi_a, cmd.f, cmd.xi, cmd.d_adj, W, integrand, outside, left, status)
+                     cmd.beta, cmd.psi_a, cmd.f, cmd.xi, cmd.d_adj, W, integrand, outside, left, status,
+                     touched, wheel_angle)
 
         log = CommandLog(K, n)
         rec = {k: np.zeros((K,) + shp) for k, shp in (
@@ -343,8 +375,23 @@ class MuJoCoPlant:
         completed = True
         clamp_reported = False
         k_out = 0
+
+        def store(t: float) -> None:  # one output sample of the current control step
+            nonlocal k_out
+            log.store(k_out, cmd)
+            rec["t"][k_out] = t
+            for key, val in (("q", q), ("qd", qd), ("alpha", alpha_used), ("u", u), ("chassis_pose", pose),
+                             ("W_beta_cum", W[0]), ("W_beta_ctrl_cum", W[1]), ("W_d_cum", W[2]),
+                             ("wheel_angle", wheel_angle)):
+                rec[key][k_out] = val
+            slip(q, qd, wheel_rate, self.vehicle.wheel_radius, self.vehicle.half_track, wslip, lat)
+            rec["wheel_slip"][k_out] = wslip
+            rec["lateral_slip"][k_out] = lat
+            k_out += 1
+
         start = time.perf_counter()
-        warn0 = d.warning.number.copy()
+        warnings = d.warning.number  # a live view: MuJoCo counts its warnings there
+        warn0, warn_bytes = warnings.copy(), warnings.tobytes()
         interrupted = False
         try:
             for step in range(n_steps + 1):
@@ -363,24 +410,10 @@ class MuJoCoPlant:
                     clamp_reported = True
                     events.append(Event(t, "barrier_clamp", f"{clamped} barrier argument(s) of the controller reached "
                                         "±η_max; the barrier is evaluated at the clamp while they stay there"))
-                if step % stride == 0 or code or step == n_steps:
-                    log.store(k_out, cmd)
-                    rec["t"][k_out] = t
-                    for key, val in (("q", q), ("qd", qd), ("alpha", alpha_used), ("u", u), ("chassis_pose", pose),
-                                     ("W_beta_cum", W[0]), ("W_beta_ctrl_cum", W[1]), ("W_d_cum", W[2])):
-                        rec[key][k_out] = val
-                    slip(q, qd, wheel_rate, self.vehicle.wheel_radius, self.vehicle.half_track, wslip, lat)
-                    rec["wheel_slip"][k_out] = wslip
-                    rec["lateral_slip"][k_out] = lat
-                    rec["wheel_angle"][k_out] = d.qpos[wheel_qpos]
-                    k_out += 1
-                    warn = d.warning.number
-                    if not code and (warn != warn0).any():
-                        names = [mujoco.mjtWarning(k).name for k in np.flatnonzero(warn != warn0)]
-                        events.append(Event(t, "instability", f"MuJoCo warning {', '.join(names)}: the physics became "
-                                            "unstable"))
-                        completed = False
-                        break
+                # a non-finite state or torque (code 1) is not stored: the result ends at the last finite sample
+                stored = code != 1 and (step % stride == 0 or code or step == n_steps)
+                if stored:
+                    store(t)
                     if progress:
                         progress(step / max(1, n_steps))
                 if code:
@@ -395,6 +428,15 @@ class MuJoCoPlant:
                 if step == n_steps:
                     break
                 mujoco.mj_step(m, d, nstep=n_sub)
+                if warnings.tobytes() != warn_bytes:
+                    # MuJoCo met a bad qpos/qvel/qacc (and then reset the data with mj_resetData, time 0
+                    # included) or ran out of contact memory: stop at the last valid state, taken before
+                    # the step, instead of recording the reset as a continuation.
+                    if not stored:
+                        store(t)
+                    events.append(instability_event(idx, d.warning, warn0, t, dt))
+                    completed = False
+                    break
         except KeyboardInterrupt:
             interrupted, completed = True, False
             events.append(Event(float(d.time), "interrupted", "the run was interrupted (Ctrl-C); the result holds "
