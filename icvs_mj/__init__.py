@@ -5,9 +5,12 @@ distance barrier, adaptive robust term; LQR comparison) on two plants: the paper
 and MuJoCo contact physics.
 """
 
+import functools
+
 __version__ = "0.1.0"
 
 
+@functools.cache
 def source_hash(compiled_only: bool = False) -> str:
     """sha256 of this package's source files (all of them, or only those that define numba kernels)."""
     import hashlib

@@ -366,10 +366,12 @@ def run_paper(out: str | Path, *, plant: str = "both", only: Sequence[str] | Non
                         + f"; choose from {', '.join(EXPERIMENTS)}")
     _scenario("paper", overrides)  # validate the overrides before anything runs
     out = Path(out)
-    if out.is_dir() and (out / "report.md").exists() and not force:
+    held = [p.name for p in (out / "report.md", *(out / n for n in EXPERIMENTS)) if p.exists()] if out.is_dir() else []
+    if held and not force:
         from .errors import OutputExistsError
 
-        raise OutputExistsError(f"output folder {out} already holds a report; pass --force to overwrite it")
+        raise OutputExistsError(f"output folder {out} already holds a report or its runs ({', '.join(held)}); pass "
+                                "--force to overwrite them (finished sweep runs are reused from its cache)")
     out.mkdir(parents=True, exist_ok=True)
     for n in names:
         sub = out / n

@@ -57,7 +57,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from .result import RunResult
-from .scenario import Scenario, scenario_to_dict
+from .scenario import Scenario, scenario_to_toml
 
 APPLICATION_ID = "icvs_mj"
 TIMELINE = "sim_time"
@@ -195,14 +195,6 @@ def build_blueprint(scenario: Scenario, result: RunResult) -> rrb.Blueprint:
         rrb.SelectionPanel(state="collapsed"),
         rrb.TimePanel(state="collapsed", timeline=TIMELINE),
     )
-
-
-def scenario_toml(scenario: Scenario) -> str:
-    """The scenario as TOML text that loads back to an equal scenario (``scenario_from_dict``)."""
-    data = scenario_to_dict(scenario)
-    lines: list[str] = []
-    _emit_table(lines, data, [])
-    return "\n".join(lines).strip() + "\n"
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -495,7 +487,7 @@ def _property_values(d: dict[str, Any]) -> dict[str, Any]:
 
 def _log_info(rec: rr.RecordingStream, scenario: Scenario, result: RunResult, metrics: dict[str, Any] | None) -> None:
     doc = (f"# Scenario `{scenario.name}`\n\n{scenario.description}\n\n"
-           f"```toml\n{scenario_toml(scenario)}```\n")
+           f"```toml\n{scenario_to_toml(scenario)}```\n")
     rec.log("info/scenario", rr.TextDocument(doc, media_type=rr.MediaType.MARKDOWN), static=True)
     rec.log("info/metrics", rr.TextDocument(metrics_markdown(metrics, result), media_type=rr.MediaType.MARKDOWN),
             static=True)
@@ -572,50 +564,3 @@ def _log_3d(rec: rr.RecordingStream, t: rr.TimeColumn, scenario: Scenario, resul
                                                     colors=[_rgba((35, 35, 35))], fill_mode="solid"), static=True)
             rec.log(f"{wpath}/spoke", rr.Boxes3D(half_sizes=[[0.9 * WHEEL_RADIUS, WHEEL_WIDTH / 2 + 0.003, 0.012]],
                                                  colors=[_rgba((235, 235, 235))], fill_mode="solid"), static=True)
-
-
-# ----------------------------------------------------------------------------------------------------------
-# Minimal TOML writer (the scenario tree: tables, arrays of tables, arrays, numbers, strings, booleans)
-# ----------------------------------------------------------------------------------------------------------
-
-
-def _toml_value(v: Any) -> str:
-    import json
-
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {type(v).__name__} as TOML")
-
-
-def _toml_key(k: str) -> str:
-    return k if k.replace("_", "").replace("-", "").isalnum() and k.isascii() else _toml_value(k)
-
-
-def _is_table_array(v: Any) -> bool:
-    return isinstance(v, list) and bool(v) and all(isinstance(x, dict) for x in v)
-
-
-def _emit_table(lines: list[str], d: dict[str, Any], path: list[str]) -> None:
-    for k, v in d.items():
-        if not isinstance(v, dict) and not _is_table_array(v):
-            lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
-    for k, v in d.items():
-        if isinstance(v, dict):
-            lines += ["", f"[{'.'.join(_toml_key(p) for p in [*path, k])}]"]
-            _emit_table(lines, v, [*path, k])
-        elif _is_table_array(v):
-            for item in v:
-                lines += ["", f"[[{'.'.join(_toml_key(p) for p in [*path, k])}]]"]
-                _emit_table(lines, item, [*path, k])

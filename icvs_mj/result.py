@@ -32,7 +32,9 @@ lateral_slip       (K, N)       MuJoCo only: lateral velocity of the axle midpoi
 from __future__ import annotations
 
 import json
+import math
 import os
+import secrets
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -111,7 +113,7 @@ class RunResult:
             tmp.unlink(missing_ok=True)
             raise
         info = {"meta": self.meta, "events": [e.to_dict() for e in self.events]}
-        atomic_write_text(folder / "result.json", json.dumps(_finite(info), indent=2, allow_nan=False,
+        atomic_write_text(folder / "result.json", json.dumps(json_safe(info), indent=2, allow_nan=False,
                                                              default=_json_default))
 
     @classmethod
@@ -123,17 +125,20 @@ class RunResult:
         return cls(arrays, info["meta"], [Event.from_dict(e) for e in info["events"]])
 
 
-def _finite(o: Any) -> Any:
-    """``o`` with every non-finite float (numpy's too) replaced by None, for strict JSON."""
-    if isinstance(o, np.generic | np.ndarray):
-        o = o.tolist()
-    if isinstance(o, float) and not np.isfinite(o):
-        return None
+def json_safe(o: Any) -> Any:
+    """Plain JSON values for strict JSON: non-finite floats (numpy's too) become None, numpy scalars and
+    arrays Python numbers and lists, tuples lists, keys strings; anything else its ``str``."""
+    if isinstance(o, bool) or o is None or isinstance(o, str | int):
+        return o
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, np.generic):
+        return json_safe(o.item())
     if isinstance(o, dict):
-        return {k: _finite(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_finite(v) for v in o]
-    return o
+        return {str(k): json_safe(v) for k, v in o.items()}
+    if isinstance(o, list | tuple | np.ndarray):
+        return [json_safe(v) for v in o]
+    return str(o)
 
 
 def _json_default(o: Any) -> Any:
@@ -146,13 +151,21 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and a rename, so a reader never sees half."""
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a uniquely named temporary file in the same folder and
+    ``os.replace``, so a reader (or a second process sharing the folder) never sees a partial file."""
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
+    # open(..., "xb") rather than mkstemp: the file gets the usual umask permissions, not 0600
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
     try:
-        tmp.write_text(text)
+        with open(tmp, "xb") as fh:
+            fh.write(data)
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """``atomic_write_bytes`` of UTF-8 text."""
+    atomic_write_bytes(path, text.encode("utf-8"))

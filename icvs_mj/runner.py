@@ -9,7 +9,6 @@ atomically (temporary name, then rename).
 from __future__ import annotations
 
 import json
-import math
 import platform
 import shutil
 import time
@@ -17,12 +16,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from .errors import ICVSError, OutputExistsError
 from .metrics import compute_metrics
 from .plants import PLANTS, get_plant
-from .result import RunResult, atomic_write_text
+from .result import RunResult, atomic_write_text, json_safe
 from .scenario import Scenario
 
 MARKER_FILES = ("metrics.json", "result.npz", "result.json", "run.rrd")
@@ -56,21 +53,9 @@ def check_names(plant: str, controller: str | None = None) -> None:
                                    f"{', '.join(sorted(known))}")
 
 
-def _json_safe(o: Any) -> Any:
-    if isinstance(o, np.generic | np.ndarray):
-        o = o.tolist()
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    if isinstance(o, dict):
-        return {k: _json_safe(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_json_safe(v) for v in o]
-    return o
-
-
 def write_json(path: Path, data: Any) -> None:
     """Strict JSON (no NaN/Infinity: non-finite numbers become null), written atomically."""
-    atomic_write_text(path, json.dumps(_json_safe(data), indent=2, allow_nan=False, default=str))
+    atomic_write_text(path, json.dumps(json_safe(data), indent=2, allow_nan=False, default=str))
 
 
 def prepare_output(folder: str | Path, force: bool) -> Path:

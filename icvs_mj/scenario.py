@@ -947,3 +947,57 @@ def scenario_hash(s: Scenario) -> str:
     by ``repr`` (inf as ``Infinity``).  Equal scenarios hash equal whatever defaults the file spelled out."""
     text = json.dumps(scenario_to_dict(s), sort_keys=True, separators=(",", ":"), allow_nan=True)
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Minimal TOML writer (the scenario tree: tables, arrays of tables, arrays, numbers, strings, booleans)
+# ----------------------------------------------------------------------------------------------------------
+
+
+def toml_value(v: Any) -> str:
+    import json
+
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} as TOML")
+
+
+def _toml_key(k: str) -> str:
+    return k if k.replace("_", "").replace("-", "").isalnum() and k.isascii() else toml_value(k)
+
+
+def _is_table_array(v: Any) -> bool:
+    return isinstance(v, list) and bool(v) and all(isinstance(x, dict) for x in v)
+
+
+def _emit_table(lines: list[str], d: dict[str, Any], path: list[str]) -> None:
+    for k, v in d.items():
+        if not isinstance(v, dict) and not _is_table_array(v):
+            lines.append(f"{_toml_key(k)} = {toml_value(v)}")
+    for k, v in d.items():
+        if isinstance(v, dict):
+            lines += ["", f"[{'.'.join(_toml_key(p) for p in [*path, k])}]"]
+            _emit_table(lines, v, [*path, k])
+        elif _is_table_array(v):
+            for item in v:
+                lines += ["", f"[[{'.'.join(_toml_key(p) for p in [*path, k])}]]"]
+                _emit_table(lines, item, [*path, k])
+
+
+def scenario_to_toml(scenario: Scenario) -> str:
+    """The scenario as TOML text that loads back to an equal scenario (``load_scenario``)."""
+    lines: list[str] = []
+    _emit_table(lines, scenario_to_dict(scenario), [])
+    return "\n".join(lines).strip() + "\n"

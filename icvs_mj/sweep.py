@@ -10,8 +10,8 @@ Finished records are cached as ``<key>.json`` in a cache folder (written atomica
 process, so remote workers need no shared disk); a repeated or interrupted sweep simulates only the keys
 that are missing.  The key (:func:`run_key`) hashes the scenario without ``name`` and ``description``
 (they do not change a result), the plant, the resolved controller, the package version and the versions of
-numpy, scipy, numba (and mujoco for the MuJoCo plant); every record carries ``versions``.  The key does
-not see code changes made without a version bump: use a fresh cache folder after changing the dynamics.
+numpy, scipy, numba (and mujoco for the MuJoCo plant) and a hash of the package's source, so an edit of
+the code is never answered from an old result; every record carries ``versions``.
 
 :func:`scan` runs a 1- or 2-parameter grid (``--param control.Kp=5:40:6``), writes ``scan.json``,
 ``scan.csv`` and ``scan.png`` (the paper's Fig. 9: a surface plus a heat map for two parameters), and
@@ -29,7 +29,6 @@ import json
 import math
 import multiprocessing
 import os
-import secrets
 import signal
 import socket
 import sys
@@ -42,8 +41,17 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from . import source_hash
 from .errors import ICVSError, ScenarioError
-from .scenario import Scenario, apply_overrides, load_scenario, scenario_from_dict, scenario_to_dict
+from .result import atomic_write_bytes, atomic_write_text, json_safe
+from .scenario import (
+    Scenario,
+    apply_overrides,
+    load_scenario,
+    scenario_from_dict,
+    scenario_to_dict,
+    toml_value,
+)
 
 
 def _package_version() -> str:
@@ -101,7 +109,8 @@ def dependency_versions(plant: str) -> dict[str, str]:
 def run_key(scenario: Scenario, plant: str, controller: str | None = None) -> str:
     """The cache key of one run: sha256 (hex) of the canonical JSON of the scenario without ``name`` and
     ``description``, the plant, the resolved controller (``controller`` or the scenario's), the package
-    version and :func:`dependency_versions`.  ``control.controller`` is replaced by the resolved name, so
+    version, a hash of the package's source (so a code change is never answered from an old result) and
+    :func:`dependency_versions`.  ``control.controller`` is replaced by the resolved name, so
     "the scenario's default arc" and "arc given explicitly" share a key."""
     resolved = controller or scenario.control.controller
     tree = scenario_to_dict(scenario)
@@ -109,7 +118,7 @@ def run_key(scenario: Scenario, plant: str, controller: str | None = None) -> st
     tree.pop("description", None)
     tree.setdefault("control", {})["controller"] = resolved
     payload = {"format": CACHE_FORMAT, "icvs_mj": __version__, "plant": plant, "controller": resolved,
-               "scenario": tree, "versions": dependency_versions(plant)}
+               "scenario": tree, "versions": dependency_versions(plant), "source": source_hash()}
     text = json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=True)
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
@@ -130,21 +139,6 @@ class RunSpec:
     @property
     def resolved_controller(self) -> str:
         return self.controller or self.scenario.control.controller
-
-
-def _json_safe(o: Any) -> Any:
-    """Plain JSON values: non-finite floats become None, numpy scalars Python numbers, tuples lists."""
-    if isinstance(o, bool) or o is None or isinstance(o, str | int):
-        return o
-    if isinstance(o, float):
-        return o if math.isfinite(o) else None
-    if isinstance(o, np.generic):
-        return _json_safe(o.item())
-    if isinstance(o, dict):
-        return {str(k): _json_safe(v) for k, v in o.items()}
-    if isinstance(o, list | tuple | np.ndarray):
-        return [_json_safe(v) for v in o]
-    return str(o)
 
 
 def _failed(spec: RunSpec, exc: BaseException, **extra: Any) -> dict[str, Any]:
@@ -173,7 +167,7 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
         record.update(key=spec.key, label=spec.label, plant=spec.plant, controller=spec.resolved_controller,
                       status="ok" if metrics.get("completed") else "incomplete", versions=versions(), **where)
     record["run_wall_time_s"] = time.perf_counter() - start
-    return _json_safe(record)
+    return json_safe(record)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -181,27 +175,8 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
 # ----------------------------------------------------------------------------------------------------------
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a uniquely named temporary file in the same folder and
-    ``os.replace``, so a reader (or a second sweep sharing the folder) never sees a partial file."""
-    path = Path(path)
-    # open(..., "xb") rather than mkstemp: the file gets the usual umask permissions, not 0600
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    try:
-        with open(tmp, "xb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    atomic_write_bytes(path, text.encode("utf-8"))
-
-
 def _dump_json(data: Any) -> str:
-    return json.dumps(_json_safe(data), indent=2, allow_nan=False)
+    return json.dumps(json_safe(data), indent=2, allow_nan=False)
 
 
 class RunCache:
@@ -419,23 +394,6 @@ def _parse_value(text: str) -> Any:
     return parsed["v"] if set(parsed) == {"v"} else text
 
 
-def _toml_value(v: Any) -> str:
-    """The override text of a value: TOML, so that apply_overrides reads back exactly ``v``."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return "nan" if math.isnan(v) else repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {v!r} as a scenario value")
-
-
 def _split_top_level(text: str, sep: str = ",") -> list[str]:
     """Split at ``sep`` outside brackets and quotes (so ``[1, 2],[3, 4]`` is two items)."""
     items, depth, quote, cur = [], 0, None, []
@@ -532,7 +490,7 @@ def grid(base: dict, params: Sequence[str | tuple[str, Sequence[Any]]], source: 
     axes = _as_params(params)
     points = []
     for combo in itertools.product(*(values for _, values in axes)):
-        overrides = tuple(f"{path}={_toml_value(v)}" for (path, _), v in zip(axes, combo, strict=True))
+        overrides = tuple(f"{path}={toml_value(v)}" for (path, _), v in zip(axes, combo, strict=True))
         try:
             tree = apply_overrides(base, overrides, source)
             scenario = scenario_from_dict(tree, source)
