@@ -45,7 +45,6 @@ _PARAM_NAMES = (
     "ebar", "sp_value", "sp_amplitude", "sp_frequency", "sp_rate", "eta_max",
     "ref_speed", "ref_length", "ref_ds",
 )
-_I = {name: k for k, name in enumerate(_PARAM_NAMES)}
 (_M, _INERTIA, _ELL, _SIGN23, _KA, _KV, _KVB, _DMIN, _DMAX, _KO, _DOMIN, _DOMAX, _LAMBDA, _P, _KBETA,
  _K1, _K2, _EPS, _KP, _KD, _KAPPA, _KL, _CAP, _F0, _COUPLING, _LAT, _EBAR, _SPV, _SPA, _SPF, _SPR, _ETAMAX,
  _RSPEED, _RLEN, _RDS) = range(len(_PARAM_NAMES))
