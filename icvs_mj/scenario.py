@@ -167,6 +167,7 @@ class Simulation:
     atol: float = 1e-7
     max_step: float = 0.05
     output_dt: float = 0.01  # sampling of the result arrays
+    wall_time_limit: float = math.inf  # s of wall clock per run (either plant); inf = no limit
 
 
 @dataclass(frozen=True)
@@ -243,7 +244,8 @@ REALIZATIONS: tuple[str, ...] = ("paper", "lookahead")
 DISTURBANCE_KINDS: tuple[str, ...] = ("sin", "cos")
 
 #: Fields where an infinite value is meaningful ("no cap").  NaN is never accepted.
-_INF_ALLOWED: frozenset[str] = frozenset({"control.robust_gain_cap", "mujoco.robust_gain_cap"})
+_INF_ALLOWED: frozenset[str] = frozenset({"control.robust_gain_cap", "mujoco.robust_gain_cap",
+                                          "simulation.wall_time_limit"})
 
 
 @dataclass(frozen=True)
@@ -308,7 +310,7 @@ _BOUNDS: dict[type, dict[str, _Range]] = {
         "variation_frequency": _GE0,
         "disturbance_frequency": _GE0,
     },
-    Simulation: {name: _GT0 for name in ("horizon", "rtol", "atol", "max_step", "output_dt")},
+    Simulation: {name: _GT0 for name in ("horizon", "rtol", "atol", "max_step", "output_dt", "wall_time_limit")},
     MuJoCo: {
         **{name: _GT0 for name in ("timestep", "control_period", "floor_friction", "torque_limit", "lookahead",
                                    "output_dt", "robust_gain_cap", "motor_no_load_speed")},

@@ -532,3 +532,23 @@ def test_python_dash_m_cli_works():
     p = subprocess.run([sys.executable, "-m", "icvs_mj.cli", "--help"], capture_output=True, text=True, cwd=ROOT,
                        timeout=60)
     assert p.returncode == 0 and "scan" in p.stdout
+
+
+@pytest.mark.parametrize("plant", ["analytic", "mujoco"])
+def test_wall_time_budget_stops_a_run_with_an_event(plant, tmp_path):
+    """A run that would crawl overnight stops at ``simulation.wall_time_limit`` with a "budget" event, a
+    finite partial result and ``completed: false``; the same scenario without the limit reaches its horizon."""
+    from icvs_mj.metrics import compute_metrics
+    from icvs_mj.runner import simulate
+
+    simulate(load_scenario(PAPER, ["simulation.horizon=0.2"]), plant, "lqr")  # compiled kernels, warm caches
+    s = load_scenario(PAPER, ["simulation.horizon=3000", "simulation.wall_time_limit=0.5"])
+    r = simulate(s, plant, "lqr")
+    m = compute_metrics(r, s)
+    budget = [e for e in m["events"] if e["kind"] == "budget"]
+    assert budget and budget[0]["value"] == pytest.approx(0.5)
+    assert not m["completed"] and 0.0 < m["t_end"] < 3000.0
+    assert r.meta.get("integration_wall_time_s", r.meta.get("loop_wall_time_s")) < 5.0
+    assert all(np.isfinite(a).all() for a in r.arrays.values())
+    json.dumps(m, allow_nan=False)
+    assert load_scenario(PAPER).simulation.wall_time_limit == float("inf")

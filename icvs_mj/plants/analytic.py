@@ -27,7 +27,7 @@ from ..model import disturbance, reduced_accelerations, variation_factors
 from ..result import Event, RunResult
 from ..scenario import Scenario
 from ..spacing import reference_distance
-from .base import CommandLog, Progress, assemble, base_meta, collision_events, samples
+from .base import CommandLog, Progress, assemble, base_meta, budget_event, collision_events, samples
 
 METHODS = {"BDF": BDF, "Radau": Radau, "LSODA": LSODA}
 #: what a scipy step raises instead of reporting failure when the state or its Jacobian is not finite
@@ -164,6 +164,7 @@ class AnalyticPlant:
         events: list[Event] = []
         status = "completed"
         self.nfev = 0
+        deadline = time.perf_counter() + sim.wall_time_limit
         try:
             with np.errstate(all="ignore"):
                 try:
@@ -207,6 +208,10 @@ class AnalyticPlant:
                         break
                     if progress:
                         progress(t_new / sim.horizon)
+                    if time.perf_counter() > deadline:
+                        status = "budget"
+                        events.append(budget_event(t_new, sim.wall_time_limit))
+                        break
         except KeyboardInterrupt:
             status = "interrupted"
             events.append(Event(float(t_out[k - 1]), "interrupted", "the run was interrupted (Ctrl-C); the result "

@@ -110,11 +110,17 @@ def collision_events(scenario: Scenario, t: np.ndarray, q: np.ndarray) -> list[E
     return sorted(events, key=lambda e: e.time)
 
 
+def budget_event(t: float, limit: float) -> Event:
+    """The event of a run stopped by ``simulation.wall_time_limit``."""
+    return Event(float(t), "budget", f"the run used up simulation.wall_time_limit = {limit:g} s of wall clock at "
+                 f"t = {t:.6g} s and was stopped there", value=float(limit))
+
+
 def base_meta(scenario: Scenario, plant: str, controller: Controller) -> dict:
     return {"scenario": scenario.name, "plant": plant, "controller": controller.name,
             "model": scenario.model.variant, "n_vehicles": scenario.n_vehicles,
             "horizon": scenario.simulation.horizon}
 
 
-__all__ = ["Plant", "Progress", "samples", "CommandLog", "assemble", "collision_events", "base_meta",
+__all__ = ["Plant", "Progress", "samples", "CommandLog", "assemble", "collision_events", "base_meta", "budget_event",
            "RunResult", "Event"]

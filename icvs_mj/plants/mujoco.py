@@ -46,7 +46,7 @@ from ..scenario import Scenario
 from ..scene import SceneIndex, build_scene, compile_scene
 from ..spacing import reference_distance
 from ..vehicle import NonholonomicVehicle
-from .base import CommandLog, Progress, assemble, base_meta, samples
+from .base import CommandLog, Progress, assemble, base_meta, budget_event, samples
 
 TIP_COS = 0.5  # chassis z axis below 60° from vertical: tipped over
 DIVERGED_M = 60.0  # a vehicle this far from the attraction point has left the course
@@ -390,6 +390,7 @@ class MuJoCoPlant:
             k_out += 1
 
         start = time.perf_counter()
+        deadline = start + s.simulation.wall_time_limit
         warnings = d.warning.number  # a live view: MuJoCo counts its warnings there
         warn0, warn_bytes = warnings.copy(), warnings.tobytes()
         interrupted = False
@@ -416,6 +417,10 @@ class MuJoCoPlant:
                     store(t)
                     if progress:
                         progress(step / max(1, n_steps))
+                    if time.perf_counter() > deadline and step < n_steps:
+                        events.append(budget_event(t, s.simulation.wall_time_limit))
+                        completed = False
+                        break
                 if code:
                     i, j, val = int(status[1]), int(status[2]), float(status[3])
                     msg = stop_message(code, i, j, val, rv, obst_r)
