@@ -75,11 +75,20 @@ def saturate(uL, uR, limit, yaw_priority):
     return common + diff, common - diff
 
 
+PAPER, LOOKAHEAD = 0, 1  # the realization kinds the compiled loop dispatches on
+
+
+def vehicle_constants(vehicle: NonholonomicVehicle, nominal_mass: float) -> np.ndarray:
+    """[m_eff, I_eff, mℓ, r, ℓ^w, m̄] for the compiled realizations: the nonholonomic model's constants and
+    the controller's nominal mass (c̈_cmd = τ_xy / m̄ for the ``point`` model)."""
+    return np.array([vehicle.effective_mass, vehicle.effective_inertia, vehicle.mass * vehicle.com_offset,
+                     vehicle.wheel_radius, vehicle.half_track, nominal_mass])
+
+
 @njit(cache=True)
-def accelerations_to_wheels(q, qd, tau, m_cmd, L, veh, limit, yaw_priority, u):
-    """Lookahead realization: c̈_cmd = τ_xy/m̄ → (v̇, ψ̈) → (F, T_z) → u.  veh = [m_eff, I_eff, mℓ, r, ℓ^w]
-    of the nonholonomic model."""
-    m_eff, i_eff, ml, r, lw = veh[0], veh[1], veh[2], veh[3], veh[4]
+def accelerations_to_wheels(q, qd, tau, L, veh, limit, yaw_priority, u):
+    """Lookahead realization: c̈_cmd = τ_xy/m̄ → (v̇, ψ̈) → (F, T_z) → u (``vehicle_constants`` order)."""
+    m_eff, i_eff, ml, r, lw, m_cmd = veh[0], veh[1], veh[2], veh[3], veh[4], veh[5]
     for i in range(q.shape[0]):
         c = math.cos(q[i, 2])
         s = math.sin(q[i, 2])
@@ -106,16 +115,29 @@ def generalized_force_to_wheels(q, tau, r, lw, limit, yaw_priority, u):
         u[i, 0], u[i, 1] = saturate(uL, uR, limit, yaw_priority)
 
 
-class PaperRealization:
-    """u = T⁺τ on the paper's controller (see the module docstring)."""
+@njit(cache=True)
+def realize(kind, q, qd, tau, L, veh, limit, yaw_priority, u):
+    """τ (N, 3) → wheel torques u (N, 2) by the realization ``kind`` (PAPER or LOOKAHEAD)."""
+    if kind == PAPER:
+        generalized_force_to_wheels(q, tau, veh[3], veh[4], limit, yaw_priority, u)
+    else:
+        accelerations_to_wheels(q, qd, tau, L, veh, limit, yaw_priority, u)
 
-    name = "paper"
+
+class Realization:
+    """What the plant needs of a realization: ``kind``, the control-point ``offset``, the torque ``limit``,
+    ``yaw_priority``, the constants ``veh``, and the controller it runs (``controller_scenario`` and
+    ``controller_options``)."""
+
+    name = ""
+    kind = PAPER
     offset = 0.0
+    yaw_priority = False
 
     def __init__(self, scenario: Scenario, vehicle: NonholonomicVehicle):
         self.scenario = scenario
         self.limit = scenario.mujoco.torque_limit
-        self.r, self.lw = vehicle.wheel_radius, vehicle.half_track
+        self.veh = vehicle_constants(vehicle, scenario.vehicle.mass)
 
     def controller_scenario(self) -> Scenario:
         return self.scenario
@@ -124,22 +146,27 @@ class PaperRealization:
         return {}
 
     def wheel_torques(self, q, qd, tau, u):
-        generalized_force_to_wheels(q, tau, self.r, self.lw, self.limit, False, u)
+        """Wheel torques u (N, 2) for τ (N, 3) at the axle state (q, q̇): what the MuJoCo loop applies."""
+        realize(self.kind, q, qd, tau, self.offset, self.veh, self.limit, self.yaw_priority, u)
 
 
-class LookaheadRealization:
+class PaperRealization(Realization):
+    """u = T⁺τ on the paper's controller (see the module docstring); each wheel clipped on its own."""
+
+    name = "paper"
+
+
+class LookaheadRealization(Realization):
     """The controller on look-ahead control points, realised with the exact nonholonomic model."""
 
     name = "lookahead"
+    kind = LOOKAHEAD
 
     def __init__(self, scenario: Scenario, vehicle: NonholonomicVehicle):
+        super().__init__(scenario, vehicle)
         mj = scenario.mujoco
-        self.scenario = scenario
         self.offset = L = mj.lookahead
-        self.limit = mj.torque_limit
         self.yaw_priority = mj.saturation == "yaw_priority"
-        self.veh = np.array([vehicle.effective_mass, vehicle.effective_inertia,
-                             vehicle.mass * vehicle.com_offset, vehicle.wheel_radius, vehicle.half_track])
         sp, apf = scenario.spacing, scenario.apf
         if sp.error_bound - 2 * L <= 0 or apf.d_min + 2 * L >= apf.d_max or apf.do_min + L >= apf.do_max:
             raise ScenarioError(f"mujoco.lookahead: the offset L = {L} leaves no room for the tightened bounds "
@@ -161,11 +188,6 @@ class LookaheadRealization:
 
     def controller_options(self) -> dict:
         return {"heading_lateral_offset": self.offset, "eta_max": self.scenario.mujoco.barrier_clamp}
-
-    def wheel_torques(self, q, qd, tau, u):
-        accelerations_to_wheels(q, qd, tau, self.scenario.vehicle.mass, self.offset, self.veh, self.limit,
-                                self.yaw_priority, u)
-
 
 REALIZATION_CLASSES = {"paper": PaperRealization, "lookahead": LookaheadRealization}
 

@@ -34,12 +34,7 @@ from numba import njit
 from ..constraint_following import _RDS, _RLEN, _RSPEED, _SPA, _SPF, _SPR, _SPV, Controller, control_kernel
 from ..heading import wrap_angle
 from ..model import disturbance, variation_factors
-from ..realization import (
-    accelerations_to_wheels,
-    control_point_state,
-    generalized_force_to_wheels,
-    make_realization,
-)
+from ..realization import control_point_state, make_realization, realize
 from ..reference import attraction_point
 from ..result import Event, RunResult
 from ..scenario import Scenario
@@ -210,10 +205,7 @@ def control_step(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, qadr, vadr,
     control_point_state(q, qd, L, qc, qdc)
     clamped = control_kernel(t, qc, qdc, alpha, prm, kinds, obstacles, ref_xs, ref_dxs, ref_c, ref_dc, tau,
                              tau_g1, tau_g2, tau_s, tau_r, alpha_dot, beta, psi_a, f, xi, d_adj, work)
-    if real_kind == 0:
-        generalized_force_to_wheels(q, tau, veh[3], veh[4], limit, yaw_priority, u)
-    else:
-        accelerations_to_wheels(q, qd, tau, prm[0], L, veh, limit, yaw_priority, u)
+    realize(real_kind, q, qd, tau, L, veh, limit, yaw_priority, u)
     motor_envelope(u, wheel_rate, limit, mon[5])
     pax, pay, _, _ = attraction_point(t, prm[_RSPEED], prm[_RLEN], prm[_RDS], ref_xs, ref_dxs, ref_c, ref_dc)
     df = reference_distance(t, kinds[1], prm[_SPV], prm[_SPA], prm[_SPF], prm[_SPR])[0]
@@ -351,16 +343,12 @@ class MuJoCoPlant:
         mon = np.array([rv, ebar, lam, dt, 1.0, mj.motor_no_load_speed])
         unc_p = np.array([unc.mass_variation, unc.inertia_variation, unc.variation_frequency,
                           unc.disturbance_frequency])
-        real_kind = 0 if real.name == "paper" else 1
-        veh = np.array([self.vehicle.effective_mass, self.vehicle.effective_inertia,
-                        self.vehicle.mass * self.vehicle.com_offset, self.vehicle.wheel_radius,
-                        self.vehicle.half_track])
         ref = controller.reference
         wheel_qpos = np.asarray(idx.wheel_qpos)
         args_scene = (qadr, vadr, wdof, wheel_qpos, act, chassis, com_ahead, body_ids, body_count, mass0, inertia0)
         args_ctrl = (controller.params, controller.kinds, controller.obstacles, ref.xs, ref.dxs, ref.coeffs,
                      ref.dcoeffs, controller._work)
-        args_real = (real_kind, real.offset, veh, real.limit, getattr(real, "yaw_priority", False), unc_p,
+        args_real = (real.kind, real.offset, real.veh, real.limit, real.yaw_priority, unc_p,
                      dist_amp, dist_cos, mon, obst_r, prev_yaw, q, qd, qc, qdc, wheel_rate, pose, tilt, u, omega,
                      alpha, alpha_used, cmd.tau, cmd.tau_g1, cmd.tau_g2, cmd.tau_s, cmd.tau_r, cmd.alpha_dot,
                      cmd.beta, cmd.psi_a, cmd.f, cmd.xi, cmd.d_adj, W, integrand, outside, left, status,
