@@ -7,7 +7,7 @@ import json
 import mujoco
 import numpy as np
 import pytest
-from conftest import SCENARIOS
+from conftest import METRICS_KEYS, SCENARIOS
 
 from icvs_mj.cli import main
 from icvs_mj.metrics import compute_metrics
@@ -93,8 +93,7 @@ def test_cli_mujoco_run_and_scene(tmp_path, capsys):
                "--out", str(out), "--no-recording", "--no-figures"])
     assert rc == 0
     m = json.loads((out / "metrics.json").read_text())
-    for key in ("W_beta", "W_beta_mean", "W_d", "min_obstacle_distance", "min_pair_distance", "adjacent_distance_min",
-                "adjacent_distance_max", "completed", "events", "wall_time_s", "max_wheel_slip", "barrier_events"):
+    for key in (*METRICS_KEYS, "max_wheel_slip", "barrier_events"):
         assert key in m, key
     assert m["plant"] == "mujoco"
     assert "wheel slip: max / p99" in capsys.readouterr().out

@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import SCENARIOS
+from conftest import METRICS_KEYS, SCENARIOS
 
 from icvs_mj.cli import main
 from icvs_mj.metrics import compute_metrics
@@ -54,9 +54,7 @@ def test_cli_run_writes_arrays_and_metrics(tmp_path, capsys):
                "--out", str(out), "--no-recording", "--no-figures"])
     assert rc == 0
     m = json.loads((out / "metrics.json").read_text())
-    for key in ("W_beta", "W_beta_mean", "W_d", "min_obstacle_distance", "min_pair_distance",
-                "adjacent_distance_min", "adjacent_distance_max", "completed", "events", "wall_time_s", "plant",
-                "controller", "scenario"):
+    for key in METRICS_KEYS:
         assert key in m, key
     assert m["controller"] == "lqr" and m["plant"] == "analytic" and m["completed"] is True
     assert len(m["W_beta"]) == 4

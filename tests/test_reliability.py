@@ -443,6 +443,31 @@ def test_mujoco_collision_stops_or_goes_on_as_configured(tmp_path):
 # 3. Ctrl-C leaves a partial run marked incomplete
 # ----------------------------------------------------------------------------------------------------------
 
+def interrupt_cli(cmd: list[str], ready, settle: float = 0.0, timeout: float = 120) -> tuple[int, str]:
+    """Start ``cmd`` (a CLI run), wait until ``ready()`` (60 s at most) and ``settle`` seconds more, send
+    SIGINT, and return (exit code, stderr).  The analytic kernels are compiled here first (the child loads
+    them from the shared on-disk cache), so a cold cache cannot make the signal land during set-up.  A
+    process started in the background inherits SIGINT as ignored, so the child gets Python's default
+    handler back."""
+    from icvs_mj.runner import simulate
+
+    simulate(load_scenario(PAPER, ["simulation.horizon=0.1"]), "analytic", "arc")
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        deadline = time.monotonic() + 60
+        while not ready() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(settle)
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    return proc.returncode, stderr
+
+
 def test_sigint_leaves_a_partial_run_and_a_readable_recording(tmp_path):
     """``python -m icvs_mj.cli run`` on the analytic plant with a 3000 s horizon (about a minute of work) gets
     SIGINT a few seconds in; it must exit 130 with result.npz, metrics.json (completed false, interrupted true,
@@ -450,21 +475,10 @@ def test_sigint_leaves_a_partial_run_and_a_readable_recording(tmp_path):
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "icvs_mj.cli", "run", str(PAPER), "--set", "simulation.horizon=3000",
            "--no-figures", "--out", str(out)]
-    # a process started in the background inherits SIGINT as ignored; give the child Python's default handler
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    try:
-        deadline = time.monotonic() + 60
-        while not out.is_dir() and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.1)  # the folder appears once the scenario is loaded, just before the simulation
-        time.sleep(4.0)  # past the imports and the numba cache loads, well inside the 3000 s horizon
-        assert proc.poll() is None, proc.communicate()
-        proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 130, stderr
+    # the folder appears once the scenario is loaded; 4 s more is past the imports and the numba cache
+    # loads, well inside the 3000 s horizon
+    rc, stderr = interrupt_cli(cmd, out.is_dir, settle=4.0)
+    assert rc == 130, stderr
     assert "Traceback" not in stderr and "interrupted" in stderr
     m = strict_json(out / "metrics.json")
     assert m["completed"] is False and m["interrupted"] is True
@@ -485,19 +499,8 @@ def test_sigint_during_a_sweep_keeps_the_finished_runs(tmp_path):
     cmd = [sys.executable, "-m", "icvs_mj.cli", "scan", str(PAPER), "--param", "control.Kp=5:40:6", "--set",
            "simulation.horizon=30", "--workers", "2", "--out", str(out), "--no-progress"]
     cache = out / ".icvs-cache"
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    try:
-        deadline = time.monotonic() + 60
-        while len(list(cache.glob("*.json"))) < 2 and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert proc.poll() is None, proc.communicate()
-        proc.send_signal(signal.SIGINT)
-        _, stderr = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 130 and "Traceback" not in stderr, stderr
+    rc, stderr = interrupt_cli(cmd, lambda: len(list(cache.glob("*.json"))) >= 2, timeout=60)
+    assert rc == 130 and "Traceback" not in stderr, stderr
     finished = len(list(cache.glob("*.json")))
     assert 2 <= finished < 6 and f"{finished} of 6 runs finished" in stderr
     assert not (out / "scan.json").exists() and not list(cache.glob(".*.tmp"))
