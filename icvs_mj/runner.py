@@ -58,13 +58,18 @@ def write_json(path: Path, data: Any) -> None:
     atomic_write_text(path, json.dumps(json_safe(data), indent=2, allow_nan=False, default=str))
 
 
+def holds_results(folder: Path) -> bool:
+    """A run's files in ``folder``, or in one of its sub-folders (``--controller arc,lqr``, ``compare``)."""
+    return any((folder / m).exists() for m in MARKER_FILES) or any(
+        p.is_dir() and (p / "metrics.json").exists() for p in folder.iterdir())
+
+
 def prepare_output(folder: str | Path, force: bool) -> Path:
     """Make ``folder`` ready for a run: refuse to clobber an earlier run's results unless ``force``."""
     folder = Path(folder)
     if folder.exists() and not folder.is_dir():
         raise OutputExistsError(f"output path {folder} exists and is not a folder")
-    if folder.is_dir() and any((folder / m).exists() for m in MARKER_FILES) or (
-            folder.is_dir() and any(p.is_dir() and (p / "metrics.json").exists() for p in folder.iterdir())):
+    if folder.is_dir() and holds_results(folder):
         if not force:
             raise OutputExistsError(f"output folder {folder} already holds results; pass --force to overwrite "
                                     "them or choose another --out")
