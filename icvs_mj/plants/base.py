@@ -46,7 +46,7 @@ class CommandLog:
     """Preallocated arrays for the controller's outputs at K samples (shared by both plants)."""
 
     FIELDS3 = ("tau", "tau_g1", "tau_g2", "tau_s", "tau_r")
-    FIELDS1 = ("alpha_dot", "beta", "psi_a", "xi", "d_adj")
+    FIELDS1 = ("beta", "psi_a", "xi", "d_adj")
 
     def __init__(self, k: int, n: int):
         self.arrays = {f: np.zeros((k, n, 3)) for f in self.FIELDS3}
@@ -66,7 +66,7 @@ def assemble(scenario: Scenario, controller: Controller, t: np.ndarray, q: np.nd
              extra: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
     """The result arrays of :mod:`icvs_mj.result` from the sampled states and commands."""
     arrays = {"t": t, "q": q, "qd": qd, "alpha": alpha}
-    arrays.update({k: v for k, v in commands.items() if k != "alpha_dot"})
+    arrays.update(commands)
     if u is None:  # u = T⁺ τ (Eq. 68)
         v = scenario.vehicle
         tau = commands["tau"]
