@@ -55,10 +55,10 @@ def _numba_cache_dir() -> None:
 
 _numba_cache_dir()
 
-from .constraint_following import Command, Controller  # noqa: E402
-from .errors import ICVSError, ScenarioError  # noqa: E402
-from .result import Event, RunResult  # noqa: E402
-from .scenario import Scenario  # noqa: E402
+from icvs_mj.control.controller import Command, Controller  # noqa: E402
+from icvs_mj.errors import ICVSError, ScenarioError  # noqa: E402
+from icvs_mj.result import Event, RunResult  # noqa: E402
+from icvs_mj.scenario import Scenario  # noqa: E402
 
 __all__ = ["Command", "Controller", "Event", "ICVSError", "RunResult", "Scenario", "ScenarioError",
            "__version__"]

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .errors import ICVSError
+from icvs_mj.errors import ICVSError
 
 
 def _add_run(sub):
@@ -25,8 +25,8 @@ def _add_run(sub):
 
 
 def cmd_run(args) -> int:
-    from .runner import check_names, prepare_output, run, summary_table
-    from .scenario import load_scenario
+    from icvs_mj.runner import check_names, prepare_output, run, summary_table
+    from icvs_mj.scenario import load_scenario
 
     scenario = load_scenario(args.scenario, args.overrides)
     controllers = [c.strip() for c in args.controller.split(",")] if args.controller else [None]
@@ -48,7 +48,7 @@ def cmd_run(args) -> int:
         print()
         results.append(o.result)
     if not args.no_figures:
-        from .figures import run_figures
+        from icvs_mj.figures import run_figures
 
         run_figures(out, scenario, results)
     print(f"outputs in {out} ({', '.join(controllers)} in subfolders; overlay figures at the top)")
@@ -109,8 +109,8 @@ def _add_scan(sub):
 
 
 def cmd_scan(args) -> int:
-    from .errors import OutputExistsError
-    from .sweep import make_executor, scan
+    from icvs_mj.errors import OutputExistsError
+    from icvs_mj.studies.sweep import make_executor, scan
 
     out = Path(args.out) if args.out else Path("runs") / f"scan-{Path(args.scenario).stem}-{args.plant}"
     if out.exists() and not out.is_dir():
@@ -146,10 +146,10 @@ def _add_scene(sub):
 
 
 def cmd_scene(args) -> int:
-    from .errors import OutputExistsError
-    from .plants.mujoco import MuJoCoPlant
-    from .scenario import load_scenario
-    from .scene import write_scene_xml
+    from icvs_mj.errors import OutputExistsError
+    from icvs_mj.plants.mujoco.plant import MuJoCoPlant
+    from icvs_mj.plants.mujoco.scene import write_scene_xml
+    from icvs_mj.scenario import load_scenario
 
     scenario = load_scenario(args.scenario, args.overrides)
     out = Path(args.out)
@@ -177,7 +177,7 @@ def _add_bench(sub):
 
 
 def cmd_bench(args) -> int:
-    from .bench import format_table, run_bench, write_bench_json
+    from icvs_mj.studies.bench import format_table, run_bench, write_bench_json
 
     res = run_bench(quick=args.quick, repeat=args.repeat, scenario=args.scenario,
                     log=lambda msg: print(f"bench: {msg}", file=sys.stderr, flush=True))
@@ -202,11 +202,11 @@ def _add_paper(sub):
 
 
 def cmd_paper(args) -> int:
-    from .paper import run_paper
+    from icvs_mj.studies.paper import run_paper
 
     executor = None
     if args.dask:
-        from .sweep import make_executor
+        from icvs_mj.studies.sweep import make_executor
 
         executor = make_executor(args.dask)
     only = [s.strip() for s in args.only.split(",")] if args.only else None
@@ -233,9 +233,9 @@ def _add_compare(sub):
 
 
 def cmd_compare(args) -> int:
-    from .compare import compare, format_summary
-    from .runner import check_names
-    from .scenario import load_scenario
+    from icvs_mj.runner import check_names
+    from icvs_mj.scenario import load_scenario
+    from icvs_mj.studies.compare import compare, format_summary
 
     scenario = load_scenario(args.scenario, args.overrides)
     check_names("mujoco", args.controller)

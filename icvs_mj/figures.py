@@ -26,8 +26,8 @@ from matplotlib.legend import Legend
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Polygon
 
-from .result import RunResult
-from .scenario import Scenario
+from icvs_mj.result import RunResult
+from icvs_mj.scenario import Scenario
 
 DPI = 100
 #: Figure sizes in inches (pixel size = size x DPI).
@@ -90,7 +90,7 @@ def _result_legend(ax: Axes, labels: Sequence[str], loc: str = "upper right", co
 
 
 def _reference_polyline(scenario: Scenario, n: int = 400) -> np.ndarray:
-    from .reference import ReferenceCurve
+    from icvs_mj.control.reference import ReferenceCurve
 
     ref = scenario.reference
     return ReferenceCurve.from_points(ref.points, degree=ref.degree, speed=ref.speed,
@@ -200,7 +200,7 @@ def plot_obstacle_distance(ax: Axes, scenario: Scenario, results: Results, k: in
 
 def plot_activation_count(ax: Axes, scenario: Scenario, results: Results) -> Axes:
     """Fig. 6d: number of vehicles within the activation radius d̄_o of any obstacle."""
-    from .metrics import activation_count
+    from icvs_mj.metrics import activation_count
 
     results = _as_list(results)
     for j, (r, lab) in enumerate(zip(results, result_labels(results), strict=True)):

@@ -10,8 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from .result import RunResult
-from .scenario import Scenario
+from icvs_mj.result import RunResult
+from icvs_mj.scenario import Scenario
 
 #: the swarm's centroid must end this close to the reference curve's end point for the course to count
 COURSE_END_RADIUS = 5.0

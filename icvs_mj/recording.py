@@ -56,8 +56,8 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
-from .result import RunResult
-from .scenario import Scenario, scenario_to_toml
+from icvs_mj.result import RunResult
+from icvs_mj.scenario import Scenario, scenario_to_toml
 
 APPLICATION_ID = "icvs_mj"
 TIMELINE = "sim_time"
@@ -249,7 +249,7 @@ def strips_array(strips: np.ndarray) -> pa.Array:
 
 
 def _reference_polyline(scenario: Scenario, n: int = 400) -> np.ndarray:
-    from .reference import ReferenceCurve
+    from icvs_mj.control.reference import ReferenceCurve
 
     ref = scenario.reference
     curve = ReferenceCurve.from_points(ref.points, degree=ref.degree, speed=ref.speed,
@@ -376,7 +376,7 @@ def _log_series(rec: rr.RecordingStream, t: rr.TimeColumn, scenario: Scenario, r
     for k in range(d_obs.shape[-1]):
         _series(rec, f"series/obstacle_distance/o{k}/vehicles", t, d_obs[:, :, k], per_vehicle)
         _series(rec, f"series/obstacle_distance/o{k}/limits", t_lim, limits, limit_style)
-    from .metrics import activation_count
+    from icvs_mj.metrics import activation_count
 
     _series(rec, "series/obstacle_activation/count", t, activation_count(result, scenario.apf.do_max).astype(float),
             _style(["vehicles within d̄_o"], [BLACK]))

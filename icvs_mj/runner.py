@@ -16,11 +16,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import ICVSError, OutputExistsError
-from .metrics import compute_metrics
-from .plants import PLANTS, get_plant
-from .result import RunResult, atomic_write_text, json_safe
-from .scenario import Scenario
+from icvs_mj.errors import ICVSError, OutputExistsError
+from icvs_mj.metrics import compute_metrics
+from icvs_mj.plants import PLANTS, get_plant
+from icvs_mj.result import RunResult, atomic_write_text, json_safe
+from icvs_mj.scenario import Scenario
 
 MARKER_FILES = ("metrics.json", "result.npz", "result.json", "run.rrd")
 
@@ -31,7 +31,7 @@ def versions() -> dict[str, str]:
     import numpy
     import scipy
 
-    from . import __version__
+    from icvs_mj import __version__
 
     return {"icvs_mj": __version__, "mujoco": mujoco.__version__, "numpy": numpy.__version__,
             "scipy": scipy.__version__, "python": platform.python_version()}
@@ -44,8 +44,8 @@ class UnknownNameError(ICVSError, ValueError):
 def check_names(plant: str, controller: str | None = None) -> None:
     """Fail with a did-you-mean before anything runs when ``plant`` or ``controller`` is not a known name
     (``controller=None`` is the scenario's, which the scenario loader has checked)."""
-    from .constraint_following import CONTROLLERS
-    from .scenario import _did_you_mean
+    from icvs_mj.control.controller import CONTROLLERS
+    from icvs_mj.scenario import _did_you_mean
 
     for kind, name, known in (("plant", plant, PLANTS), ("controller", controller, CONTROLLERS)):
         if name is not None and name not in known:
@@ -118,7 +118,7 @@ def write_outputs(folder: Path, scenario: Scenario, result: RunResult, metrics: 
     """The result, scenario.json and metrics.json first, then run.rrd and the figures.  Until those are
     written metrics.json lists them in ``outputs_pending``, so a Ctrl-C (or a crash) while they are
     written leaves the numbers and says what is missing; the final metrics.json has no such key."""
-    from .scenario import scenario_to_dict
+    from icvs_mj.scenario import scenario_to_dict
 
     result.save(folder)
     write_json(folder / "scenario.json", scenario_to_dict(scenario))
@@ -127,14 +127,14 @@ def write_outputs(folder: Path, scenario: Scenario, result: RunResult, metrics: 
     write_json(folder / "metrics.json", {**metrics, "outputs_pending": pending} if pending else metrics)
     try:
         if recording:
-            from .recording import write_recording
+            from icvs_mj.recording import write_recording
 
             t0 = time.perf_counter()
             write_recording(folder / "run.rrd", scenario, result, metrics)
             metrics["recording_wall_time_s"] = time.perf_counter() - t0
             pending.remove("run.rrd")
         if figures:
-            from .figures import run_figures
+            from icvs_mj.figures import run_figures
 
             t0 = time.perf_counter()
             metrics["figures"] = [p.name for p in run_figures(folder, scenario, [result])]

@@ -27,7 +27,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .errors import ScenarioError
+from icvs_mj.errors import ScenarioError
 
 # ----------------------------------------------------------------------------------------------------------
 # Schema.  Field docs say the symbol used in the paper and the equation/table it comes from.
@@ -48,7 +48,7 @@ class Vehicle:
 
     mass: float = 50.0  # m̄, kg
     inertia: float = 12.5  # Ī, kg m^2, yaw inertia about the reference point (axle midpoint)
-    com_offset: float = 0.30  # ℓ, m, centre of mass to the axle (behind it, PAPER-NOTES)
+    com_offset: float = 0.30  # ℓ, m, centre of mass to the axle (behind it, docs/paper-readings.md)
     wheel_radius: float = 0.08  # r, m
     half_track: float = 0.35  # ℓ^w, m, wheel to centreline
     envelope_radius: float = 0.75  # R_v, m, Eq. 4: radius about the axle midpoint enclosing the body
@@ -180,7 +180,7 @@ class MuJoCo:
     floor_friction: float = 1.0  # tire-floor sliding friction coefficient
     torque_limit: float = 20.0  # |u| per wheel, N m: the motors' stall torque
     motor_no_load_speed: float = 50.0  # rad/s: the motors' driving torque falls to 0 at this wheel speed
-    realization: str = "lookahead"  # how τ becomes wheel torques: see icvs_mj.realization
+    realization: str = "lookahead"  # how τ becomes wheel torques: see icvs_mj.plants.mujoco.realization
     lookahead: float = 0.3  # L, m: control point ahead of the axle (lookahead realization)
     robust_gain_cap: float = 50.0  # cap on ω(αΠ)² the lookahead realization applies (a 1 kHz loop)
     heading_offset: float = 0.5  # f0, m/s, regularising ψ^a where |f| -> 0 (lookahead realization)
@@ -891,10 +891,13 @@ def scenario_from_dict(data: dict, source: str = "<dict>") -> Scenario:
 
 def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
     """Read a scenario TOML file, apply dotted ``overrides`` (``"control.k_beta=10"``) and validate."""
+    from icvs_mj.resources import scenario_path
+
+    path = scenario_path(path)  # a file, or the name of a bundled scenario ("paper")
     source = str(path)
     try:
         text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
+    except FileNotFoundError:  # pragma: no cover - scenario_path checked it exists
         raise ScenarioError("scenario file not found", path=source) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"cannot read scenario file: {exc}", path=source) from None

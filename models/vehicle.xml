@@ -3,7 +3,7 @@
 
   Ref: "Control design for intelligent and connected vehicle swarm systems: a generalized Udwadia-Kalaba
   approach", Table 1 (m = 50 kg, I = 12.5 kg m^2, l = 0.30 m, r = 0.08 m, l^w = 0.35 m) and Eq. 68;
-  /work/shared/PAPER-NOTES.md ("Settled placement", "Wheel sides").
+  docs/paper-readings.md ("Settled placement", "Wheel sides").
 
   Frames.  The chassis body frame is the planar reference point of q = [x, y, psi]: its origin is the
   wheel-axle midpoint at wheel-centre height, x forward, y left, z up.  The scene composer

@@ -30,7 +30,7 @@ def paper_scenario():
 def admissible_state(scenario, controller, rng, t=None, spread=0.35, speed=1.0):
     """A random state near the scenario's formation, translated to p_a(t), with every ring distance well
     inside the barrier's bounds and no vehicle inside an APF singularity."""
-    from icvs_mj.barrier import xi_of_q
+    from icvs_mj.control.barrier import xi_of_q
 
     n = scenario.n_vehicles
     for _ in range(1000):

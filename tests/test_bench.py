@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from icvs_mj.bench import format_table, ring_scenario
 from icvs_mj.cli import main
+from icvs_mj.studies.bench import format_table, ring_scenario
 
 SCALAR_KEYS = ("mj_step_us", "mujoco_closed_loop_s", "mujoco_raw_physics_s", "mujoco_overhead_ratio",
                "analytic_run_s", "analytic_nfev", "run_wall_s", "recording_s", "recording_ratio",

@@ -15,7 +15,7 @@ from conftest import admissible_state
 from reference_controller import apf as reference_apf
 from reference_controller import coriolis_times_qd, inertia, reference_control
 
-from icvs_mj.barrier import (
+from icvs_mj.control.barrier import (
     cyclic_solve,
     dxi_dq,
     error_from_xi,
@@ -23,10 +23,10 @@ from icvs_mj.barrier import (
     transformed_constraint_input,
     xi_of_q,
 )
-from icvs_mj.constraint_following import Controller
-from icvs_mj.guidance import apf_guidance
-from icvs_mj.model import input_matrix, reduced_accelerations, wheel_torques
-from icvs_mj.reference import ReferenceCurve
+from icvs_mj.control.controller import Controller
+from icvs_mj.control.guidance import apf_guidance
+from icvs_mj.control.model import input_matrix, reduced_accelerations, wheel_torques
+from icvs_mj.control.reference import ReferenceCurve
 
 RTOL = 1e-8
 

@@ -12,7 +12,7 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
-from icvs_mj.scene import (  # noqa: E402
+from icvs_mj.plants.mujoco.scene import (  # noqa: E402
     SceneIndex,
     build_scene,
     compile_scene,
@@ -20,7 +20,7 @@ from icvs_mj.scene import (  # noqa: E402
     vehicle_spec_path,
     write_scene_xml,
 )
-from icvs_mj.vehicle import NonholonomicVehicle  # noqa: E402
+from icvs_mj.plants.mujoco.vehicle import NonholonomicVehicle  # noqa: E402
 
 TABLE_1 = dict(mass=50.0, inertia=12.5, com_offset=0.30, wheel_radius=0.08, half_track=0.35)
 ENVELOPE_RADIUS = 0.75  # R_v, Eq. 4

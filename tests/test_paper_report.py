@@ -9,7 +9,7 @@ import pytest
 from conftest import SCENARIOS
 
 from icvs_mj.cli import main
-from icvs_mj.paper import PAPER_TABLE4, TABLE4
+from icvs_mj.studies.paper import PAPER_TABLE4, TABLE4
 
 
 def test_paper_table4_writes_its_table_computed_from_the_runs(tmp_path, capsys):

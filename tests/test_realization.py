@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from conftest import SCENARIOS
 
-from icvs_mj.model import input_matrix
-from icvs_mj.realization import LookaheadRealization, PaperRealization, saturate
+from icvs_mj.control.model import input_matrix
+from icvs_mj.plants.mujoco.realization import LookaheadRealization, PaperRealization, saturate
+from icvs_mj.plants.mujoco.vehicle import NonholonomicVehicle
 from icvs_mj.scenario import load_scenario
-from icvs_mj.vehicle import NonholonomicVehicle
 
 VEHICLE = NonholonomicVehicle(mass=50.0, inertia=12.5, com_offset=0.3, wheel_radius=0.08, half_track=0.35,
                               wheel_spin_inertia=0.0048)

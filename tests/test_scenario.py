@@ -418,7 +418,7 @@ def test_missing_file(tmp_path):
 
 
 def test_realizations_registry():
-    from icvs_mj.realization import REALIZATION_CLASSES
+    from icvs_mj.plants.mujoco.realization import REALIZATION_CLASSES
 
     assert set(REALIZATIONS) == set(REALIZATION_CLASSES)
     for name in REALIZATIONS:

@@ -14,11 +14,11 @@ import time
 import pytest
 from conftest import SCENARIOS
 
-from icvs_mj import sweep
 from icvs_mj.cli import main
 from icvs_mj.errors import ScenarioError
 from icvs_mj.scenario import load_scenario, scenario_to_dict
-from icvs_mj.sweep import (
+from icvs_mj.studies import sweep
+from icvs_mj.studies.sweep import (
     RunCache,
     RunSpec,
     ScanResult,

@@ -2,17 +2,17 @@
 
 from __future__ import annotations
 
-from .base import Plant
+from icvs_mj.plants.base import Plant
 
 
 def _analytic():
-    from .analytic import AnalyticPlant
+    from icvs_mj.plants.analytic import AnalyticPlant
 
     return AnalyticPlant
 
 
 def _mujoco():
-    from .mujoco import MuJoCoPlant
+    from icvs_mj.plants.mujoco.plant import MuJoCoPlant
 
     return MuJoCoPlant
 

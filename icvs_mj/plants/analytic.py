@@ -22,12 +22,20 @@ from numba import njit
 from scipy.integrate import BDF, LSODA, Radau
 from scipy.optimize import brentq
 
-from ..constraint_following import _SPA, _SPF, _SPR, _SPV, Controller, control_kernel
-from ..model import disturbance, reduced_accelerations, variation_factors
-from ..result import Event, RunResult
-from ..scenario import Scenario
-from ..spacing import reference_distance
-from .base import CommandLog, Progress, assemble, base_meta, budget_event, collision_events, samples
+from icvs_mj.control.controller import _SPA, _SPF, _SPR, _SPV, Controller, control_kernel
+from icvs_mj.control.model import disturbance, reduced_accelerations, variation_factors
+from icvs_mj.control.spacing import reference_distance
+from icvs_mj.plants.base import (
+    CommandLog,
+    Progress,
+    assemble,
+    base_meta,
+    budget_event,
+    collision_events,
+    samples,
+)
+from icvs_mj.result import Event, RunResult
+from icvs_mj.scenario import Scenario
 
 METHODS = {"BDF": BDF, "Radau": Radau, "LSODA": LSODA}
 #: what a scipy step raises instead of reporting failure when the state or its Jacobian is not finite
@@ -98,7 +106,7 @@ class AnalyticPlant:
         self.scenario = scenario
         n = scenario.n_vehicles
         v, unc = scenario.vehicle, scenario.uncertainty
-        from ..model import VARIANTS
+        from icvs_mj.control.model import VARIANTS
 
         sign23, coupling = VARIANTS[scenario.model.variant]
         self.plant = np.array([v.mass, v.inertia, v.com_offset, sign23, coupling,

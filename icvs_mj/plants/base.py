@@ -1,6 +1,6 @@
 """The plant contract shared by the analytic and the MuJoCo plant, and what they have in common.
 
-A plant is built from a scenario and runs the *same* :class:`~icvs_mj.constraint_following.Controller`
+A plant is built from a scenario and runs the *same* :class:`~icvs_mj.control.controller.Controller`
 object to the horizon (or until it has to stop), returning a :class:`~icvs_mj.result.RunResult`.
 Plants are picked by name from :data:`PLANTS`, which rejects unknown names.
 """
@@ -13,10 +13,10 @@ from typing import Protocol
 
 import numpy as np
 
-from ..constraint_following import Command, Controller
-from ..model import wheel_torques
-from ..result import Event, RunResult
-from ..scenario import Scenario
+from icvs_mj.control.controller import Command, Controller
+from icvs_mj.control.model import wheel_torques
+from icvs_mj.result import Event, RunResult
+from icvs_mj.scenario import Scenario
 
 #: progress callback: fraction of the horizon simulated, in [0, 1]
 Progress = Callable[[float], None]

@@ -41,10 +41,10 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from . import source_hash
-from .errors import ICVSError, ScenarioError
-from .result import atomic_write_bytes, atomic_write_text, json_safe
-from .scenario import (
+from icvs_mj import source_hash
+from icvs_mj.errors import ICVSError, ScenarioError
+from icvs_mj.result import atomic_write_bytes, atomic_write_text, json_safe
+from icvs_mj.scenario import (
     Scenario,
     apply_overrides,
     load_scenario,
@@ -58,7 +58,7 @@ def _package_version() -> str:
     # icvs_mj.__version__ when the package was imported normally; the installed distribution's version
     # when icvs_mj came in as a namespace package (the editable install seen from another directory).
     try:
-        from . import __version__
+        from icvs_mj import __version__
 
         return __version__
     except ImportError:
@@ -153,8 +153,8 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
     start = time.perf_counter()
     where = {"pid": os.getpid(), "host": socket.gethostname()}
     try:
-        from .metrics import compute_metrics
-        from .runner import simulate
+        from icvs_mj.metrics import compute_metrics
+        from icvs_mj.runner import simulate
 
         result = simulate(spec.scenario, spec.plant, spec.controller)
         metrics = compute_metrics(result, spec.scenario)
@@ -162,7 +162,7 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
         record = _failed(spec, exc, **where)
     else:
         record = dict(metrics)
-        from .runner import versions
+        from icvs_mj.runner import versions
 
         record.update(key=spec.key, label=spec.label, plant=spec.plant, controller=spec.resolved_controller,
                       status="ok" if metrics.get("completed") else "incomplete", versions=versions(), **where)
@@ -784,8 +784,8 @@ def write_scan(result: ScanResult, out: str | os.PathLike, *, figure: bool = Tru
 
 def _check_names(plant: str, controller: str | None) -> None:
     """Unknown plant/controller names fail once, here, instead of as a grid of failed runs."""
-    from .plants import get_plant
-    from .runner import check_names
+    from icvs_mj.plants import get_plant
+    from icvs_mj.runner import check_names
 
     check_names(plant, controller)
     try:

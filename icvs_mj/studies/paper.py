@@ -13,7 +13,7 @@ Experiments (``--only`` selects by name):
 
 Everything goes into ``DIR``: ``report.md`` (figures embedded), ``results.json`` and one CSV per table, and
 a folder per experiment and plant with the runs' own outputs.  Sweeps go through
-:func:`icvs_mj.sweep.run_many` (processes or a Dask cluster, cached by scenario hash).
+:func:`icvs_mj.studies.sweep.run_many` (processes or a Dask cluster, cached by scenario hash).
 """
 
 from __future__ import annotations
@@ -28,10 +28,11 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ICVSError
-from .result import atomic_write_text
+from icvs_mj.errors import ICVSError
+from icvs_mj.resources import scenarios_folder
+from icvs_mj.result import atomic_write_text
 
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+SCENARIO_DIR = scenarios_folder()  # the bundled scenarios
 EXPERIMENTS = ("fixed", "table4", "scan", "timevarying")
 PLANT_CHOICES = {"analytic": ("analytic",), "mujoco": ("mujoco",), "both": ("analytic", "mujoco")}
 
@@ -52,7 +53,7 @@ TIMEVARYING = ("cosine", "exponential")
 
 
 def _scenario(name: str, overrides: Sequence[str]):
-    from .scenario import load_scenario
+    from icvs_mj.scenario import load_scenario
 
     return load_scenario(SCENARIO_DIR / f"{name}.toml", overrides)
 
@@ -60,7 +61,7 @@ def _scenario(name: str, overrides: Sequence[str]):
 def _full_run(task: tuple) -> dict[str, Any]:
     """Worker: one run with every output file (recording, figures) into ``folder``; returns its metrics."""
     name, overrides, plant, controller, folder = task
-    from .runner import run
+    from icvs_mj.runner import run
 
     try:
         out = run(_scenario(name, overrides), plant, controller, folder, force=True)
@@ -116,8 +117,8 @@ class PaperReport:
     # -- experiments -------------------------------------------------------------------------------------
 
     def fixed(self, pool) -> None:
-        from .figures import run_figures
-        from .result import RunResult
+        from icvs_mj.figures import run_figures
+        from icvs_mj.result import RunResult
 
         # on MuJoCo the default realization and the faithful one (u = T⁺τ) side by side
         setups = [(plant, tag, extra) for plant in self.plants for tag, extra in (
@@ -167,7 +168,7 @@ class PaperReport:
         self.sections.append("\n".join(text))
 
     def table4(self, pool) -> None:
-        from .sweep import RunSpec, run_many
+        from icvs_mj.studies.sweep import RunSpec, run_many
 
         specs, labels = [], []
         for plant in self.plants:
@@ -196,10 +197,10 @@ class PaperReport:
                                  "status": rec.get("status"), "completed": rec.get("completed"),
                                  "W_beta_ctrl_mean": rec.get("W_beta_ctrl_mean"), "model": rec.get("model")}
             out[plant] = table
-            from .runner import write_json
+            from icvs_mj.runner import write_json
 
             write_json(self.out / f"table4_{plant}.json", table)
-        from .runner import write_json
+        from icvs_mj.runner import write_json
 
         write_json(self.out / "table4.json", out[self.plants[0]])
         self.results["table4"] = out
@@ -227,7 +228,7 @@ class PaperReport:
         self.sections.append("\n".join(text))
 
     def scan(self, pool) -> None:
-        from .sweep import scan
+        from icvs_mj.studies.sweep import scan
 
         out = {}
         text = ["## Fig. 9: W̄_d over the K_p-K_d grid (60 s per point)", ""]
@@ -248,7 +249,7 @@ class PaperReport:
                             max={"W_d": float(values[imax]), "Kp": kp[imax[0]], "Kd": kd[imax[1]]},
                             monotone_in_Kp=bool(np.all(np.diff(values, axis=0)[np.isfinite(np.diff(values, axis=0))] <= 0)))
             out[plant] = info
-            from .runner import write_json
+            from icvs_mj.runner import write_json
 
             write_json(self.out / f"scan_{plant}.json", info)
             text.append(f"### {plant}")
@@ -263,7 +264,7 @@ class PaperReport:
             text.append("")
             text.append(f"![scan {plant}](scan/{plant}/scan.png)")
             text.append("")
-        from .runner import write_json
+        from icvs_mj.runner import write_json
 
         write_json(self.out / "scan.json", out)
         self.results["scan"] = out
@@ -281,7 +282,7 @@ class PaperReport:
                     labels.append((name, plant, vname, tag))
         metrics = _map(pool, _full_run, tasks)
         rows = []
-        from .result import RunResult
+        from icvs_mj.result import RunResult
 
         for (name, plant, vname, _tag), m in zip(labels, metrics, strict=True):
             row = {"profile": name, "plant": plant, "variant": vname, "status": m.get("status"),
@@ -306,7 +307,7 @@ class PaperReport:
         atomic_write_text(self.out / "timevarying.csv", _csv(rows, cols))
         text = ["## Time-varying spacing (Figs. 18-19, Eqs. 74-75)", "",
                 "Nominal, as the paper states: no Eq. 69 variation, no Table 2 disturbance, τ = τ_g. "
-                "Error bound ē = 2.5 m (the paper's ē = 2 is infeasible at t = 0, see PAPER-NOTES).", "",
+                "Error bound ē = 2.5 m (the paper's ē = 2 is infeasible at t = 0, see docs/paper-readings.md).", "",
                 _md_table(["profile", "plant", "variant", "completed", "bounds held", "W̄_d [m]", "max abs(d - d_f) [m]",
                            "after 10 s [m]", "adjacent min", "adjacent max", "min obstacle", "min pair", "events"],
                           [[r.get(c) for c in cols] for r in rows]), ""]
@@ -351,8 +352,8 @@ def run_paper(out: str | Path, *, plant: str = "both", only: Sequence[str] | Non
               overrides: Sequence[str] = (), executor=None, workers: int | None = None, progress: bool = True,
               force: bool = False) -> dict[str, Any]:
     """Run the selected experiments on the selected plants and write the report into ``out``."""
-    from .runner import prepare_output, versions, write_json
-    from .sweep import CACHE_DIRNAME, process_pool
+    from icvs_mj.runner import prepare_output, versions, write_json
+    from icvs_mj.studies.sweep import CACHE_DIRNAME, process_pool
 
     if plant not in PLANT_CHOICES:
         raise ICVSError(f"--plant: unknown choice {plant!r}; choose one of {sorted(PLANT_CHOICES)}")
@@ -368,7 +369,7 @@ def run_paper(out: str | Path, *, plant: str = "both", only: Sequence[str] | Non
     out = Path(out)
     held = [p.name for p in (out / "report.md", *(out / n for n in EXPERIMENTS)) if p.exists()] if out.is_dir() else []
     if held and not force:
-        from .errors import OutputExistsError
+        from icvs_mj.errors import OutputExistsError
 
         raise OutputExistsError(f"output folder {out} already holds a report or its runs ({', '.join(held)}); pass "
                                 "--force to overwrite them (finished sweep runs are reused from its cache)")

@@ -5,7 +5,7 @@ without slipping and P has no lateral velocity.  With h = (cos psi, sin psi) and
 
 * the centre of mass sits l behind P, p_c = p - l h, so its acceleration is
   a_c = (v_dot + l omega^2) h + (v omega - l omega_dot) n;
-* the wheel carrying u^L sits at p - l^w n (PAPER-NOTES "Wheel sides"), its centre moves at
+* the wheel carrying u^L sits at p - l^w n (docs/paper-readings.md, "Wheel sides"), its centre moves at
   v_L = v + l^w omega, the other at v_R = v - l^w omega; wheel spin: J_w phi_ddot = u - r F with
   r phi_dot = v_L or v_R, F the forward traction force on the wheel;
 * Newton along h: m (v_dot + l omega^2) = F_L + F_R; the lateral force lambda n acts at P (both wheels'

@@ -2,7 +2,7 @@
 
     M_i(q) q̈_i + C_i q̇_i = τ_i (+ Ω_i),      τ_i = T_i u_i
 
-Variants of M (PAPER-NOTES): ``paper`` is Eq. 65 as printed (M13 = mℓ sin ψ, M23 = +mℓ cos ψ); ``rigid``
+Variants of M (docs/paper-readings.md): ``paper`` is Eq. 65 as printed (M13 = mℓ sin ψ, M23 = +mℓ cos ψ); ``rigid``
 corrects the sign of M23 = M32 = -mℓ cos ψ, which makes M the exact mass matrix of a rigid body whose
 centre of mass sits ℓ behind the reference point.  C q̇ (Eqs. 66-67) is the same in both.  ``point`` is not
 the paper's: M = diag(m, m, I), C q̇ = 0, a point mass with an independent heading, used as the nominal

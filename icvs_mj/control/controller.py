@@ -25,13 +25,13 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .barrier import ring_barrier, transformed_constraint_input
-from .guidance import apf_guidance, desired_heading
-from .heading import heading_constraint
-from .model import VARIANTS, mass_multiply, mass_solve, velocity_terms
-from .reference import ReferenceCurve, attraction_point
-from .scenario import Scenario
-from .spacing import PROFILES, reference_distance
+from icvs_mj.control.barrier import ring_barrier, transformed_constraint_input
+from icvs_mj.control.guidance import apf_guidance, desired_heading
+from icvs_mj.control.heading import heading_constraint
+from icvs_mj.control.model import VARIANTS, mass_multiply, mass_solve, velocity_terms
+from icvs_mj.control.reference import ReferenceCurve, attraction_point
+from icvs_mj.control.spacing import PROFILES, reference_distance
+from icvs_mj.scenario import Scenario
 
 WORK_ROWS = 34
 CONTROLLERS = {"nominal": 0, "arc": 1, "lqr": 2}

@@ -24,7 +24,7 @@ import mujoco
 import numpy as np
 
 # Names inside models/vehicle.xml (before the per-vehicle prefix).  Wheel order is always (L, R): L is the
-# wheel at y = -l^w that carries u^L (Eq. 68 and PAPER-NOTES "Wheel sides").
+# wheel at y = -l^w that carries u^L (Eq. 68 and docs/paper-readings.md, "Wheel sides").
 CHASSIS = "chassis"
 ROOT_JOINT = "root"
 AXLE_SITE = "axle"
@@ -54,13 +54,10 @@ def vehicle_prefix(i: int) -> str:
 
 
 def vehicle_spec_path() -> Path:
-    """Path of ``models/vehicle.xml`` in the repository (the project is installed editable)."""
-    path = Path(__file__).resolve().parent.parent / "models" / "vehicle.xml"
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"vehicle model not found at {path}; is icvs_mj installed from its repository?"
-        )
-    return path
+    """Path of ``vehicle.xml`` as shipped with the package (see ``icvs_mj.resources``)."""
+    from icvs_mj.resources import model_path
+
+    return model_path("vehicle.xml")
 
 
 def _integrator(name: str) -> mujoco.mjtIntegrator:
@@ -210,7 +207,7 @@ def write_scene_xml(spec: mujoco.MjSpec, path) -> Path:
         xml = spec.to_xml()
     finally:
         spec.compiler.savecompiled = saved
-    from .result import atomic_write_text
+    from icvs_mj.result import atomic_write_text
 
     atomic_write_text(path, xml)
     return path

@@ -42,9 +42,9 @@ import math
 import numpy as np
 from numba import njit
 
-from .errors import ScenarioError
-from .scenario import Scenario
-from .vehicle import NonholonomicVehicle
+from icvs_mj.errors import ScenarioError
+from icvs_mj.plants.mujoco.vehicle import NonholonomicVehicle
+from icvs_mj.scenario import Scenario
 
 
 @njit(cache=True)

@@ -5,7 +5,7 @@
     β_i = A q̇_i - b_i = ψ̇_i + λ_a (ψ_i - ψ_i^a)                                          (33)
 
 The heading error uses the shortest angular difference in (-π, π] (as Eq. 10 says).  A is constant, so
-Ȧ = 0 and Aᵀ(AAᵀ)⁻¹ = e3 ("A^inv" of Eqs. 34, 37, 43 read as Aᵀ, PAPER-NOTES).
+Ȧ = 0 and Aᵀ(AAᵀ)⁻¹ = e3 ("A^inv" of Eqs. 34, 37, 43 read as Aᵀ, docs/paper-readings.md).
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .result import RunResult, atomic_write_text
+from icvs_mj.result import RunResult, atomic_write_text
 
 METRIC_KEYS = ("W_beta_mean", "W_d", "min_obstacle_distance", "min_pair_distance", "adjacent_distance_min",
                "adjacent_distance_max", "time_outside_barrier_bounds_s", "max_wheel_torque", "centroid_end_distance")
@@ -36,8 +36,8 @@ def compare(scenario, controller: str | None, out: Path, *, force: bool = False)
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .figures import fig_wheel_slip, plot_adjacent_distances, plot_trajectories, save_figure
-    from .runner import prepare_output, run, write_json
+    from icvs_mj.figures import fig_wheel_slip, plot_adjacent_distances, plot_trajectories, save_figure
+    from icvs_mj.runner import prepare_output, run, write_json
 
     prepare_output(out, force)
     runs = {p: run(scenario, p, controller, out / p) for p in ("analytic", "mujoco")}

@@ -31,17 +31,27 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from ..constraint_following import _RDS, _RLEN, _RSPEED, _SPA, _SPF, _SPR, _SPV, Controller, control_kernel
-from ..heading import wrap_angle
-from ..model import disturbance, variation_factors
-from ..realization import control_point_state, make_realization, realize
-from ..reference import attraction_point
-from ..result import Event, RunResult
-from ..scenario import Scenario
-from ..scene import SceneIndex, build_scene, compile_scene
-from ..spacing import reference_distance
-from ..vehicle import NonholonomicVehicle
-from .base import CommandLog, Progress, assemble, base_meta, budget_event, samples
+from icvs_mj.control.controller import (
+    _RDS,
+    _RLEN,
+    _RSPEED,
+    _SPA,
+    _SPF,
+    _SPR,
+    _SPV,
+    Controller,
+    control_kernel,
+)
+from icvs_mj.control.heading import wrap_angle
+from icvs_mj.control.model import disturbance, variation_factors
+from icvs_mj.control.reference import attraction_point
+from icvs_mj.control.spacing import reference_distance
+from icvs_mj.plants.base import CommandLog, Progress, assemble, base_meta, budget_event, samples
+from icvs_mj.plants.mujoco.realization import control_point_state, make_realization, realize
+from icvs_mj.plants.mujoco.scene import SceneIndex, build_scene, compile_scene
+from icvs_mj.plants.mujoco.vehicle import NonholonomicVehicle
+from icvs_mj.result import Event, RunResult
+from icvs_mj.scenario import Scenario
 
 TIP_COS = 0.5  # chassis z axis below 60° from vertical: tipped over
 DIVERGED_M = 60.0  # a vehicle this far from the attraction point has left the course

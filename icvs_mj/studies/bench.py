@@ -47,10 +47,11 @@ from typing import Any
 
 import numpy as np
 
-from .scenario import Scenario, load_scenario, scenario_from_dict, scenario_to_dict
+from icvs_mj.resources import scenario_path
+from icvs_mj.scenario import Scenario, load_scenario, scenario_from_dict, scenario_to_dict
 
 #: the paper's 4-vehicle scene, relative to the source tree
-PAPER_SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
+PAPER_SCENARIO = scenario_path("paper")  # the bundled paper scenario
 
 CONTROLLER_SIZES = (4, 8, 16, 32)
 QUICK_CONTROLLER_SIZES = (4, 8)
@@ -139,7 +140,7 @@ def controller_state(scenario: Scenario, seed: int = 0, speed: float = STATE_SPE
 def time_controller(scenario: Scenario, calls: int, repeat: int, *, t: float = 0.5,
                     warmup: int = CONTROLLER_WARMUP) -> list[float]:
     """µs per ``compute_into`` call, one number per repetition."""
-    from .constraint_following import Controller
+    from icvs_mj.control.controller import Controller
 
     ctrl = Controller(scenario)
     cmd = ctrl.new_command()
@@ -192,7 +193,7 @@ def time_numba_compile(cold: bool, timeout: float = 600.0) -> tuple[float | None
     cache (``cold``: a true compile) or the on-disk one.  (seconds, None) or (None, error)."""
     code = (
         "import json, sys, time\n"
-        "from icvs_mj.constraint_following import Controller\n"
+        "from icvs_mj.control.controller import Controller\n"
         "from icvs_mj.scenario import load_scenario\n"
         "s = load_scenario(sys.argv[1])\n"
         "c = Controller(s)\n"
@@ -223,8 +224,8 @@ def time_recording(scenario: Scenario, result, repeat: int) -> tuple[list[float]
     """Seconds to write ``result`` as a ``.rrd`` into a temporary folder, per repetition; ([], error) when
     the recording module is missing or fails."""
     try:
-        from .metrics import compute_metrics
-        from .recording import write_recording
+        from icvs_mj.metrics import compute_metrics
+        from icvs_mj.recording import write_recording
 
         metrics = compute_metrics(result, scenario)
         out = []
@@ -257,7 +258,7 @@ def _spread(values: Sequence[float]) -> list[float] | None:
 def bench_versions() -> dict[str, str]:
     import numba
 
-    from .runner import versions
+    from icvs_mj.runner import versions
 
     return {**versions(), "numba": numba.__version__}
 
@@ -270,8 +271,8 @@ def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | No
     ``scenario``: the paper scenario file (default ``scenarios/paper.toml``).  ``log`` gets one line per stage.
     """
 
-    from .plants.analytic import AnalyticPlant
-    from .plants.mujoco import MuJoCoPlant
+    from icvs_mj.plants.analytic import AnalyticPlant
+    from icvs_mj.plants.mujoco.plant import MuJoCoPlant
 
     started = time.perf_counter()
     say_ = log or (lambda _msg: None)
@@ -488,7 +489,7 @@ def format_table(result: dict[str, Any]) -> str:
 
 def write_bench_json(path: str | Path, result: dict[str, Any]) -> Path:
     """Write the bench result as strict JSON (non-finite -> null), atomically (temporary file + rename)."""
-    from .runner import write_json
+    from icvs_mj.runner import write_json
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

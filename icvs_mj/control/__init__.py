@@ -1,0 +1,10 @@
+"""The controller layer: pure maths, no plant.
+
+The paper's vocabulary, one module per concept: ``guidance`` (APF, Eqs. 5-9), ``heading`` (10-12, 24, 33),
+``barrier`` (13-21, 27-28), ``model`` (23, 65-69), ``spacing`` (71, 74-75), ``reference`` (63-64) and
+``controller`` (the generalized Udwadia-Kalaba controller, Eqs. 22, 25-26, 30-34, 40-43, 70).
+"""
+
+from icvs_mj.control.controller import Command, Controller
+
+__all__ = ["Command", "Controller"]

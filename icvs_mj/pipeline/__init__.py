@@ -1,0 +1,1 @@
+"""The closed loop as named stages (see ``icvs_mj.pipeline.stages``)."""

@@ -1,0 +1,62 @@
+"""Files the package ships: the MJCF models and the bundled scenarios.
+
+The repository keeps them at its top level (``models/``, ``scenarios/``), where users browse and edit them;
+a built package carries them as the data packages ``icvs_mj.models`` and ``icvs_mj.scenarios`` (see the
+``package-dir`` mapping in ``pyproject.toml``).  An editable install has no such packages, and then the
+repository's own folders are the ones used.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+from pathlib import Path
+
+from icvs_mj.errors import ScenarioError
+
+_REPOSITORY = Path(__file__).resolve().parent.parent
+
+
+def _folder(package: str, repo_folder: str) -> Path:
+    try:
+        return Path(str(importlib.resources.files(package)))
+    except ModuleNotFoundError:  # editable install or source checkout: the repository's folder
+        return _REPOSITORY / repo_folder
+
+
+def models_folder() -> Path:
+    """The folder holding ``vehicle.xml``."""
+    return _folder("icvs_mj.models", "models")
+
+
+def scenarios_folder() -> Path:
+    """The folder holding the bundled scenario files."""
+    return _folder("icvs_mj.scenarios", "scenarios")
+
+
+def model_path(name: str = "vehicle.xml") -> Path:
+    """Path of a shipped MJCF model; a clear error when the installation lacks it."""
+    path = models_folder() / name
+    if not path.is_file():
+        raise FileNotFoundError(f"model {name!r} not found in {path.parent}; the icvs_mj installation is incomplete")
+    return path
+
+
+def bundled_scenarios() -> list[str]:
+    """Names of the bundled scenarios (``paper``, ``cosine``, ...)."""
+    folder = scenarios_folder()
+    return sorted(p.stem for p in folder.glob("*.toml")) if folder.is_dir() else []
+
+
+def scenario_path(name_or_path: str | Path) -> Path:
+    """A scenario file: ``name_or_path`` itself when it exists, else the bundled scenario of that name
+    (``paper`` or ``paper.toml``).  A name that is neither fails naming the bundled ones."""
+    path = Path(name_or_path)
+    if path.exists():
+        return path
+    if path.parent == Path("."):
+        bundled = scenarios_folder() / (path.stem + ".toml")
+        if path.suffix in ("", ".toml") and bundled.is_file():
+            return bundled
+    known = ", ".join(bundled_scenarios()) or "none"
+    raise ScenarioError(f"scenario file not found (and not a bundled scenario; bundled: {known})",
+                        path=str(name_or_path))
