@@ -16,9 +16,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from icvs_mj.errors import ICVSError, OutputExistsError
+from icvs_mj.errors import OutputExistsError
 from icvs_mj.metrics import compute_metrics
-from icvs_mj.plants import PLANTS, get_plant
+from icvs_mj.plants import get_plant
+from icvs_mj.registry import CONTROLLERS, PLANTS, UnknownNameError
 from icvs_mj.result import RunResult, atomic_write_text, json_safe
 from icvs_mj.scenario import Scenario
 
@@ -37,20 +38,12 @@ def versions() -> dict[str, str]:
             "scipy": scipy.__version__, "python": platform.python_version()}
 
 
-class UnknownNameError(ICVSError, ValueError):
-    """An unknown plant or controller name (a ValueError too, for callers that catch that)."""
-
-
 def check_names(plant: str, controller: str | None = None) -> None:
     """Fail with a did-you-mean before anything runs when ``plant`` or ``controller`` is not a known name
     (``controller=None`` is the scenario's, which the scenario loader has checked)."""
-    from icvs_mj.control.controller import CONTROLLERS
-    from icvs_mj.scenario import _did_you_mean
-
-    for kind, name, known in (("plant", plant, PLANTS), ("controller", controller, CONTROLLERS)):
-        if name is not None and name not in known:
-            raise UnknownNameError(f"unknown {kind} {name!r}{_did_you_mean(name, known)}; choose one of "
-                                   f"{', '.join(sorted(known))}")
+    for registry, name in ((PLANTS, plant), (CONTROLLERS, controller)):
+        if name is not None and name not in registry:
+            raise UnknownNameError(registry.unknown(name))
 
 
 def write_json(path: Path, data: Any) -> None:

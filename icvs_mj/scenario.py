@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import difflib
 import hashlib
 import json
 import math
@@ -23,11 +22,26 @@ import typing
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 
 from icvs_mj.errors import ScenarioError
+from icvs_mj.registry import (
+    COMMUNICATION,
+    CONTROLLERS,
+    DISTURBANCE_KINDS,
+    FILTERS,
+    INTEGRATORS,
+    MODEL_VARIANTS,
+    REALIZATIONS,
+    SATURATIONS,
+    SENSING,
+    SOLVERS,
+    SPACING_PROFILES,
+    Registry,
+    did_you_mean,
+)
 
 # ----------------------------------------------------------------------------------------------------------
 # Schema.  Field docs say the symbol used in the paper and the equation/table it comes from.
@@ -44,7 +58,9 @@ class Vehicles:
 
 @dataclass(frozen=True)
 class Vehicle:
-    """Physical parameters of every ICV (Table 1), shared by the reduced model and the MJCF."""
+    """Physical parameters of every ICV (Table 1).  ``[vehicle]`` is the vehicle that is simulated: the
+    analytic plant's model and the MuJoCo scene are built from it; ``[nominal]`` (same fields, default: this
+    section) is what the controller believes."""
 
     mass: float = 50.0  # m̄, kg
     inertia: float = 12.5  # Ī, kg m^2, yaw inertia about the reference point (axle midpoint)
@@ -83,7 +99,7 @@ class Spacing:
     exponential: d_f = value + amplitude exp(-rate t)                 (Eq. 75)
     """
 
-    profile: Literal["constant", "cosine", "exponential"] = "constant"
+    profile: Annotated[str, SPACING_PROFILES] = "constant"
     value: float = 4.0
     amplitude: float = 0.0
     frequency: float = 0.0  # rad/s (cosine)
@@ -114,7 +130,7 @@ class Control:
     from the paper (defaults: off), see ``constraint_following``.
     """
 
-    controller: Literal["arc", "lqr", "nominal"] = "arc"
+    controller: Annotated[str, CONTROLLERS] = "arc"
     lambda_a: float = 1.0  # λ_a, heading convergence gain, 1/s
     P: float = 1.0  # weighting (scalar per vehicle)
     k_beta: float = 18.0  # k_β
@@ -135,7 +151,7 @@ class Model:
     """Reduced dynamics variant (Eqs. 65-67): ``paper`` as printed, ``rigid`` with M23 = M32 = -mℓ cos ψ,
     ``point`` (not the paper's) M = diag(m, m, I) with C q̇ = 0."""
 
-    variant: Literal["paper", "rigid", "point"] = "paper"
+    variant: Annotated[str, MODEL_VARIANTS] = "paper"
 
 
 @dataclass(frozen=True)
@@ -153,7 +169,8 @@ class Uncertainty:
     variation_frequency: float = 2.0
     disturbance_frequency: float = 1.0
     amplitude: tuple[tuple[float, float, float], ...] = ()
-    kind: tuple[tuple[str, str, str], ...] = ()
+    kind: tuple[tuple[Annotated[str, DISTURBANCE_KINDS], Annotated[str, DISTURBANCE_KINDS],
+                      Annotated[str, DISTURBANCE_KINDS]], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -162,7 +179,7 @@ class Simulation:
     MaxStep 0.05 s)."""
 
     horizon: float = 60.0
-    solver: Literal["BDF", "Radau", "LSODA"] = "BDF"
+    solver: Annotated[str, SOLVERS] = "BDF"
     rtol: float = 1e-5
     atol: float = 1e-7
     max_step: float = 0.05
@@ -176,19 +193,40 @@ class MuJoCo:
 
     timestep: float = 0.001  # physics step, s
     control_period: float = 0.001  # must be a multiple of timestep
-    integrator: Literal["implicitfast", "euler", "rk4"] = "implicitfast"
+    integrator: Annotated[str, INTEGRATORS] = "implicitfast"
     floor_friction: float = 1.0  # tire-floor sliding friction coefficient
     torque_limit: float = 20.0  # |u| per wheel, N m: the motors' stall torque
     motor_no_load_speed: float = 50.0  # rad/s: the motors' driving torque falls to 0 at this wheel speed
-    realization: str = "lookahead"  # how τ becomes wheel torques: see icvs_mj.plants.mujoco.realization
+    realization: Annotated[str, REALIZATIONS] = "lookahead"  # how τ becomes wheel torques (plants.mujoco.realization)
     lookahead: float = 0.3  # L, m: control point ahead of the axle (lookahead realization)
     robust_gain_cap: float = 50.0  # cap on ω(αΠ)² the lookahead realization applies (a 1 kHz loop)
     heading_offset: float = 0.5  # f0, m/s, regularising ψ^a where |f| -> 0 (lookahead realization)
-    saturation: Literal["yaw_priority", "clip"] = "yaw_priority"  # wheel-torque limiting
+    saturation: Annotated[str, SATURATIONS] = "yaw_priority"  # wheel-torque limiting
     barrier_clamp: float = 0.99  # |η| at which the lookahead controller's barrier is clamped
     settle_time: float = 0.2  # s of zero torque before t = 0 so the contacts reach equilibrium
     stop_on_collision: bool = True  # end the run at the first vehicle-vehicle or vehicle-obstacle contact
     output_dt: float = 0.01
+
+
+@dataclass(frozen=True)
+class Sensing:
+    """The ``sense`` stage: what the controller measures of the plant state (``icvs_mj.pipeline.sense``)."""
+
+    model: Annotated[str, SENSING] = "ideal"
+
+
+@dataclass(frozen=True)
+class Communication:
+    """The ``communicate`` stage: what each vehicle knows of the others (``icvs_mj.pipeline.communicate``)."""
+
+    model: Annotated[str, COMMUNICATION] = "ideal"
+
+
+@dataclass(frozen=True)
+class Filter:
+    """The ``filter`` stage between the controller's τ and its realization (``icvs_mj.pipeline.filter``)."""
+
+    kind: Annotated[str, FILTERS] = "none"
 
 
 @dataclass(frozen=True)
@@ -199,6 +237,7 @@ class Scenario:
     description: str = ""
     seed: int = 0
     vehicle: Vehicle = field(default_factory=Vehicle)
+    nominal: Vehicle | None = None  # the controller's belief; None = [vehicle]
     obstacles: tuple[Obstacle, ...] = ()
     spacing: Spacing = field(default_factory=Spacing)
     apf: APF = field(default_factory=APF)
@@ -207,6 +246,14 @@ class Scenario:
     uncertainty: Uncertainty = field(default_factory=Uncertainty)
     simulation: Simulation = field(default_factory=Simulation)
     mujoco: MuJoCo = field(default_factory=MuJoCo)
+    sensing: Sensing = field(default_factory=Sensing)
+    communication: Communication = field(default_factory=Communication)
+    filter: Filter = field(default_factory=Filter)
+
+    @property
+    def nominal_vehicle(self) -> Vehicle:
+        """The vehicle the controller believes in: ``[nominal]``, or ``[vehicle]`` when it is not given."""
+        return self.vehicle if self.nominal is None else self.nominal
 
     @property
     def n_vehicles(self) -> int:
@@ -235,13 +282,6 @@ class Scenario:
 # ----------------------------------------------------------------------------------------------------------
 # Validation tables.  Everything a check needs that is not expressed by the type annotations above.
 # ----------------------------------------------------------------------------------------------------------
-
-#: Names ``mujoco.realization`` may take: how the controller's τ ∈ R^3 becomes two wheel torques.  The
-#: MuJoCo plant picks its implementation from this name; add a name here when you add one there.
-REALIZATIONS: tuple[str, ...] = ("paper", "lookahead")
-
-#: Disturbance shapes allowed in ``uncertainty.kind`` (Table 2).
-DISTURBANCE_KINDS: tuple[str, ...] = ("sin", "cos")
 
 #: Fields where an infinite value is meaningful ("no cap").  NaN is never accepted.
 _INF_ALLOWED: frozenset[str] = frozenset({"control.robust_gain_cap", "mujoco.robust_gain_cap",
@@ -368,17 +408,7 @@ def _type_name(value: Any) -> str:
     }.get(type(value), type(value).__name__)
 
 
-def _did_you_mean(word: Any, candidates: typing.Iterable[str], prefix: str = "") -> str:
-    """`` (did you mean 'x'?)`` when ``word`` is close to a candidate, else ``""``."""
-    if not isinstance(word, str):
-        return ""
-    close = difflib.get_close_matches(word, list(candidates), n=3, cutoff=0.6)
-    if not close:
-        # get_close_matches misses simple case slips ("kp" for "Kp"); try those too.
-        close = [c for c in candidates if c.lower() == word.lower()]
-    if not close:
-        return ""
-    return " (did you mean " + " or ".join(f"'{prefix}{c}'" for c in close) + "?)"
+_did_you_mean = did_you_mean  # one implementation (icvs_mj.registry)
 
 
 def _err(source: str, fpath: str, problem: str, value: Any = dataclasses.MISSING) -> ScenarioError:
@@ -419,7 +449,7 @@ _HINTS: dict[type, dict[str, Any]] = {}
 
 def _hints(cls: type) -> dict[str, Any]:
     if cls not in _HINTS:
-        _HINTS[cls] = typing.get_type_hints(cls)
+        _HINTS[cls] = typing.get_type_hints(cls, include_extras=True)
     return _HINTS[cls]
 
 
@@ -433,6 +463,15 @@ def _is_optional(tp: Any) -> tuple[bool, Any]:
     return False, tp
 
 
+def _registry_of(tp: Any) -> Registry | None:
+    """The registry of an ``Annotated[str, REGISTRY]`` field type, else None."""
+    if typing.get_origin(tp) is Annotated:
+        for meta in typing.get_args(tp)[1:]:
+            if isinstance(meta, Registry):
+                return meta
+    return None
+
+
 def _describe_type(tp: Any, fpath: str = "", plural: bool = False) -> str:
     """What a field expects, for messages: "a number", "an array of rows of 3 numbers [x, y, psi]"."""
     optional, inner = _is_optional(tp)
@@ -444,6 +483,9 @@ def _describe_type(tp: Any, fpath: str = "", plural: bool = False) -> str:
         return simple[tp][plural]
     if tp is bool:
         return "booleans" if plural else "true or false"
+    registry = _registry_of(tp)
+    if registry is not None:
+        return ("names " if plural else "") + "one of " + ", ".join(repr(a) for a in registry.names)
     if origin is Literal:
         return ("names " if plural else "") + "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
     if origin is tuple:
@@ -466,6 +508,12 @@ def _convert(tp: Any, value: Any, fpath: str, source: str) -> Any:
         raise _err(source, fpath, f"expected {_describe_type(tp, fpath)}", value)
 
     origin = typing.get_origin(tp)
+    registry = _registry_of(tp)
+    if registry is not None:  # a name of a registry: the allowed values are the registry's, live
+        if not isinstance(value, str) or value not in registry:
+            names = ", ".join(repr(a) for a in registry.names)
+            raise _err(source, fpath, f"must be one of {names}{_did_you_mean(value, registry.names)}", value)
+        return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise _err(source, fpath, f"expected a number, got {_type_name(value)} {_show(value)}")
@@ -580,15 +628,15 @@ def _check_sections(s: Scenario, source: str) -> None:
 
     # Vehicle: the reduced mass matrix [[m, 0, ±mℓ s], [0, m, ∓mℓ c], [.., .., I]] is positive definite
     # iff I > m ℓ^2 (Ī is about the reference point, so the central inertia is Ī - m ℓ^2 > 0).
-    v = s.vehicle
-    if not v.inertia > v.mass * v.com_offset * v.com_offset:
-        raise _err(
-            source,
-            "vehicle.inertia",
-            f"must exceed vehicle.mass * vehicle.com_offset^2 = {v.mass * v.com_offset * v.com_offset:g} "
-            "(otherwise the mass matrix is not positive definite)",
-            v.inertia,
-        )
+    for section, v in (("vehicle", s.vehicle), ("nominal", s.nominal)):
+        if v is not None and not v.inertia > v.mass * v.com_offset * v.com_offset:
+            raise _err(
+                source,
+                f"{section}.inertia",
+                f"must exceed {section}.mass * {section}.com_offset^2 = {v.mass * v.com_offset * v.com_offset:g} "
+                "(otherwise the mass matrix is not positive definite)",
+                v.inertia,
+            )
 
     # Reference curve
     r = s.reference
@@ -635,14 +683,6 @@ def _check_sections(s: Scenario, source: str) -> None:
 
     # MuJoCo
     mj = s.mujoco
-    if mj.realization not in REALIZATIONS:
-        names = ", ".join(repr(x) for x in REALIZATIONS)
-        raise _err(
-            source,
-            "mujoco.realization",
-            f"must be one of {names}{_did_you_mean(mj.realization, REALIZATIONS)}",
-            mj.realization,
-        )
     ratio = mj.control_period / mj.timestep
     if (
         not (math.isfinite(ratio) and ratio >= 1 - _PERIOD_RTOL)
@@ -674,16 +714,6 @@ def _check_sections(s: Scenario, source: str) -> None:
                 f"needs one row of 3 per vehicle ({n} rows), {len(rows)} rows given",
                 rows,
             )
-    for i, row in enumerate(u.kind):
-        for c, k in enumerate(row):
-            if k not in DISTURBANCE_KINDS:
-                names = ", ".join(repr(x) for x in DISTURBANCE_KINDS)
-                raise _err(
-                    source,
-                    f"uncertainty.kind[{i}][{c}]",
-                    f"must be one of {names}{_did_you_mean(k, DISTURBANCE_KINDS)}",
-                    k,
-                )
 
 
 def _check_geometry(s: Scenario, source: str) -> None:

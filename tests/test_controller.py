@@ -24,8 +24,8 @@ from icvs_mj.control.barrier import (
     xi_of_q,
 )
 from icvs_mj.control.controller import Controller
-from icvs_mj.control.guidance import apf_guidance
-from icvs_mj.control.model import input_matrix, reduced_accelerations, wheel_torques
+from icvs_mj.control.guidance import APFGains, apf_guidance
+from icvs_mj.control.model import ReducedModel, input_matrix, reduced_accelerations, wheel_torques
 from icvs_mj.control.reference import ReferenceCurve
 
 RTOL = 1e-8
@@ -118,7 +118,7 @@ def test_constraint_following_promises(paper_scenario, variant, n):
         omega = np.where(Pi >= c.eps_omega, 1.0, np.sin(Pi / c.eps_omega * np.pi / 2))
         expected = -(c.k_beta + omega * (alpha * Pi) ** 2) * beta / c.P
         np.testing.assert_allclose(beta_dot, expected, rtol=RTOL, atol=RTOL * np.abs(expected).max())
-        assert cmd.clamped == 0
+        assert cmd.clamped[0] == 0
 
 
 @pytest.mark.parametrize("name", ["arc", "lqr", "nominal"])
@@ -150,15 +150,13 @@ def test_apf_time_derivative_matches_finite_differences(paper_scenario):
         p, pd = q[:, :2].copy(), qd[:, :2].copy()
         pa, pad = ctrl.reference(t)
         f, fd = np.zeros_like(p), np.zeros_like(p)
-        apf_guidance(p, pd, pa, pad, obst, a.k_a, a.k_v, a.k_v_bar, a.d_min, a.d_max, a.k_o, a.do_min,
-                     a.do_max, f, fd)
+        apf_guidance(p, pd, pa, pad, obst, APFGains.from_scenario(a), f, fd)
         h = 1e-5
 
         def f_at(s):
             out, dummy = np.zeros_like(p), np.zeros_like(p)
             pa_s, pad_s = ctrl.reference(t + s)
-            apf_guidance(p + s * pd, pd, pa_s, pad_s, obst, a.k_a, a.k_v, a.k_v_bar, a.d_min, a.d_max, a.k_o,
-                         a.do_min, a.do_max, out, dummy)
+            apf_guidance(p + s * pd, pd, pa_s, pad_s, obst, APFGains.from_scenario(a), out, dummy)
             return out
 
         fd_num = (8 * (f_at(h) - f_at(-h)) - (f_at(2 * h) - f_at(-2 * h))) / (12 * h)
@@ -172,8 +170,8 @@ def test_apf_repulsion_and_cohesion_signs(paper_scenario):
     for d, sign in [(3.0, +1), (7.0, -1), (1.5, 0)]:
         p = np.array([[d / 2, 0.0], [-d / 2, 0.0]])
         f, fd = np.zeros_like(p), np.zeros_like(p)
-        apf_guidance(p, np.zeros_like(p), pa, pa, np.zeros((0, 2)), 0.0, a.k_v, a.k_v_bar, a.d_min, a.d_max,
-                     a.k_o, a.do_min, a.do_max, f, fd)
+        apf_guidance(p, np.zeros_like(p), pa, pa, np.zeros((0, 2)), APFGains.from_scenario(a)._replace(k_a=0.0),
+                     f, fd)
         assert np.sign(f[0, 0]) == sign and f[0, 0] == -f[1, 0]
 
 
@@ -287,10 +285,9 @@ def test_wheel_map_realises_force_and_yaw_moment(paper_scenario):
         assert back[:2] @ h == pytest.approx(tau[:2] @ h, rel=1e-12, abs=1e-12)
         assert back[2] == pytest.approx(tau[2], rel=1e-12)
         np.testing.assert_allclose([uL, uR], np.linalg.pinv(T) @ tau, rtol=1e-10, atol=1e-10)
-    for variant, sign in (("paper", 1.0), ("rigid", -1.0)):
+    for variant in ("paper", "rigid"):
         q = np.zeros((1, 3))
         tau = (input_matrix(v.wheel_radius, v.half_track, 0.0) @ np.array([1.0, 0.0]))[None, :]
         qdd = np.zeros((1, 3))
-        reduced_accelerations(q, np.zeros((1, 3)), tau, v.mass, v.inertia, v.com_offset, sign, 1.0, np.zeros((1, 3)),
-                              qdd)
+        reduced_accelerations(q, np.zeros((1, 3)), tau, ReducedModel.of(v, variant), 1.0, 1.0, np.zeros((1, 3)), qdd)
         assert qdd[0, 2] > 0, variant

@@ -445,3 +445,75 @@ def test_nonholonomic_inverse_and_broadcasting():
     np.testing.assert_allclose(uR2, uR, atol=1e-12)
     # +u^L alone turns counter-clockwise (the u^L wheel sits at y = -l^w)
     assert veh.accelerations(0, 0, 1.0, 0.0)[1] > 0
+
+
+# ---------------------------------------------------------------------------------------------------------
+# the simulated vehicle is the scenario's [vehicle]
+# ---------------------------------------------------------------------------------------------------------
+
+OTHER_VEHICLES = [
+    dict(mass=60.0),
+    dict(mass=80.0, inertia=20.0, com_offset=0.2),
+    dict(wheel_radius=0.11, half_track=0.3),
+    dict(mass=35.0, inertia=6.0, com_offset=0.35, wheel_radius=0.06, half_track=0.42),
+]
+
+
+@pytest.mark.parametrize("change", OTHER_VEHICLES)
+def test_the_mujoco_vehicle_is_built_from_the_scenario(change):
+    """Each vehicle of the compiled scene weighs the scenario's m, and its mass matrix on the chassis dofs is
+    the ``rigid`` reduced model of the scenario's m, Ī, ℓ; r and ℓ^w are the scenario's too."""
+    from conftest import SCENARIOS
+
+    from icvs_mj.plants.mujoco.plant import MuJoCoPlant
+    from icvs_mj.scenario import load_scenario
+
+    s = load_scenario(SCENARIOS / "paper.toml", [f"vehicle.{k}={v}" for k, v in change.items()])
+    v = s.vehicle
+    plant = MuJoCoPlant(s)
+    model, index = plant.model, plant.index
+    data = mujoco.MjData(model)
+    for i in range(s.n_vehicles):
+        assert model.body_subtreemass[index.chassis_body[i]] == pytest.approx(v.mass, rel=1e-12)
+    for psi in (0.0, 0.9, -2.2):
+        qa = index.root_qpos[0]
+        data.qpos[qa + 3:qa + 7] = [np.cos(psi / 2), 0, 0, np.sin(psi / 2)]
+        mujoco.mj_forward(model, data)
+        M = np.zeros((model.nv, model.nv))
+        mujoco.mj_fullM(model, data, M)
+        idx = index.planar_dof[0]
+        rigid = _reduced_M(psi, v.mass, v.com_offset, v.inertia, -1)
+        assert np.abs(M[np.ix_(idx, idx)] - rigid).max() <= 1e-9 * np.abs(rigid).max(), psi
+    veh = plant.vehicle
+    assert veh.wheel_radius == v.wheel_radius and veh.half_track == v.half_track
+    assert veh.wheel_spin_inertia == pytest.approx(1.5 * v.wheel_radius**2 / 2, rel=1e-12)  # a disc
+    # the wheels rest on the floor: settled, the axle sits at wheel-centre height
+    d = mujoco.MjData(model)
+    mujoco.mj_step(model, d, nstep=300)
+    assert d.qpos[index.root_qpos[0] + 2] == pytest.approx(v.wheel_radius, abs=2e-3)
+
+
+def test_table_1_vehicle_is_the_file_exactly():
+    """Built from Table 1, the composed vehicle is vehicle.xml as written, number for number."""
+    from types import SimpleNamespace
+
+    plain = compile_scene(build_scene([[0, 0, 0]]))
+    built = compile_scene(build_scene([[0, 0, 0]], vehicle=SimpleNamespace(**TABLE_1)))
+    for name in ("body_mass", "body_inertia", "body_ipos", "body_pos", "geom_size", "geom_pos"):
+        np.testing.assert_array_equal(getattr(plain, name), getattr(built, name), err_msg=name)
+
+
+def test_a_vehicle_that_cannot_be_built_is_a_scenario_error():
+    from conftest import SCENARIOS
+
+    from icvs_mj.errors import ScenarioError
+    from icvs_mj.plants.mujoco.plant import MuJoCoPlant
+    from icvs_mj.scenario import load_scenario
+
+    for override, message in (("vehicle.mass=2.5", "vehicle.mass = 2.5 kg must exceed the two wheels' 3 kg"),
+                              ("vehicle.wheel_radius=0.03", "vehicle.wheel_radius = 0.03 m must be at least")):
+        with pytest.raises(ScenarioError, match=message):
+            MuJoCoPlant(load_scenario(SCENARIOS / "paper.toml", [override]))
+    with pytest.raises(ScenarioError, match="nominal.mass = 2.5 kg"):
+        MuJoCoPlant(load_scenario(SCENARIOS / "paper.toml", ["nominal.mass=2.5", "nominal.inertia=12.5",
+                                                             "nominal.com_offset=0.3"]))

@@ -418,11 +418,28 @@ def test_missing_file(tmp_path):
 
 
 def test_realizations_registry():
-    from icvs_mj.plants.mujoco.realization import REALIZATION_CLASSES
+    """The schema takes the realization names from the registry, and every name loads its class."""
+    from icvs_mj.plants.mujoco.realization import Realization
 
-    assert set(REALIZATIONS) == set(REALIZATION_CLASSES)
     for name in REALIZATIONS:
         assert load_scenario(PAPER, [f"mujoco.realization={name}"]).mujoco.realization == name
+        assert issubclass(REALIZATIONS[name], Realization) and REALIZATIONS[name].name == name
+    with pytest.raises(ScenarioError, match="mujoco.realization: must be one of 'paper', 'lookahead' "
+                                            r"\(did you mean 'lookahead'\?\)"):
+        load_scenario(PAPER, ["mujoco.realization=lookahaed"])
+
+
+def test_a_registered_name_is_accepted_by_the_schema_at_once():
+    """Registries define the names: one registered at run time is a valid scenario value."""
+    from icvs_mj.registry import CONTROLLERS
+
+    with pytest.raises(ScenarioError, match="control.controller: must be one of"):
+        load_scenario(PAPER, ["control.controller=mine"])
+    CONTROLLERS.register("mine", 1)
+    try:
+        assert load_scenario(PAPER, ["control.controller=mine"]).control.controller == "mine"
+    finally:
+        CONTROLLERS.unregister("mine")
 
 
 # ----------------------------------------------------------------------------------------------------------

@@ -209,7 +209,7 @@ def test_failed_run_is_a_failed_row_and_the_others_finish(short_scenario, pool, 
     cache = tmp_path / "cache"
     records = run_many([bad, good], executor=pool, cache_dir=cache, progress=False)
     assert [r["label"] for r in records] == ["bad", "good"]
-    assert records[0]["status"] == "failed" and records[0]["error"].startswith("ValueError: unknown plant")
+    assert records[0]["status"] == "failed" and records[0]["error"].startswith("UnknownNameError: unknown plant")
     assert records[1]["status"] == "ok" and records[1]["W_d"] > 0
     # failed runs are cached as failed ...
     again = run_many([bad, good], executor=pool, cache_dir=cache, progress=False)

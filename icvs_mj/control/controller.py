@@ -15,39 +15,274 @@ The controller knows nothing about the plant: it maps (t, q, q̇, α) to τ, its
 
 Named deviations from the paper (all off by default): ``robust_gain_cap`` bounds ω(αΠ)² (a sampled loop
 cannot hold an unbounded gain); ``heading_offset`` regularises ψ^a where |f| → 0 (see ``guidance``).
+
+The compiled kernel takes named structures, never a flat vector with index constants: a :class:`ControlLaw`
+(gains, nominal model, APF, spacing profile, reference table, obstacles), a :class:`ControlWork` of scratch
+arrays and a :class:`Command` that it fills.  The controller knows nothing of the plant: whatever state it is
+handed (axle points, or a realization's control points) is what it controls.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 from icvs_mj.control.barrier import ring_barrier, transformed_constraint_input
-from icvs_mj.control.guidance import apf_guidance, desired_heading
+from icvs_mj.control.fastcall import entry_point
+from icvs_mj.control.guidance import APFGains, apf_guidance, desired_heading
 from icvs_mj.control.heading import heading_constraint
-from icvs_mj.control.model import VARIANTS, mass_multiply, mass_solve, velocity_terms
-from icvs_mj.control.reference import ReferenceCurve, attraction_point
-from icvs_mj.control.spacing import PROFILES, reference_distance
-from icvs_mj.scenario import Scenario
+from icvs_mj.control.model import ReducedModel, mass_multiply, mass_solve, velocity_terms
+from icvs_mj.control.reference import ReferenceCurve, ReferenceTable, attraction_point
+from icvs_mj.control.spacing import SpacingProfile, reference_distance
+from icvs_mj.registry import CONTROLLERS
 
-WORK_ROWS = 34
-CONTROLLERS = {"nominal": 0, "arc": 1, "lqr": 2}
 
-# Layout of the float parameter vector handed to the compiled kernel (one place, named).
-_PARAM_NAMES = (
-    "m", "inertia", "ell", "sign23",
-    "k_a", "k_v", "k_v_bar", "d_min", "d_max", "k_o", "do_min", "do_max",
-    "lambda_a", "P", "k_beta", "k1", "k2", "eps_omega", "Kp", "Kd", "kappa", "K_L",
-    "robust_gain_cap", "heading_offset", "coupling", "lateral_offset",
-    "ebar", "sp_value", "sp_amplitude", "sp_frequency", "sp_rate", "eta_max",
-    "ref_speed", "ref_length", "ref_ds",
-)
-(_M, _INERTIA, _ELL, _SIGN23, _KA, _KV, _KVB, _DMIN, _DMAX, _KO, _DOMIN, _DOMAX, _LAMBDA, _P, _KBETA,
- _K1, _K2, _EPS, _KP, _KD, _KAPPA, _KL, _CAP, _F0, _COUPLING, _LAT, _EBAR, _SPV, _SPA, _SPF, _SPR, _ETAMAX,
- _RSPEED, _RLEN, _RDS) = range(len(_PARAM_NAMES))
+class ControlGains(NamedTuple):
+    """The controller's gains and switches (Table 3, Eqs. 18, 30-43, 70) as the kernel takes them."""
+
+    controller: int  # code of icvs_mj.registry.CONTROLLERS: 0 nominal, 1 ARC, 2 LQR
+    lambda_a: float  # λ_a
+    P: float
+    k_beta: float  # k_β (Eq. 34)
+    k1: float  # adaptive gain (Eq. 42)
+    k2: float  # leakage (Eq. 42)
+    eps_omega: float  # ε_ω (Eq. 41)
+    Kp: float  # K_p (Eq. 18)
+    Kd: float  # K_d (Eq. 18)
+    kappa: float  # κ (Eq. 70)
+    K_L: float  # K_L (Eq. 70)
+    robust_gain_cap: float  # cap on ω(αΠ)²; inf = the paper
+    heading_offset: float  # f0 of ψ^a = atan2(f + f0 h); 0 = the paper
+    ebar: float  # ē, the barrier's error bound (Eq. 16)
+    eta_max: float  # |η| at which the barrier is clamped
+    lateral_offset: float  # L of a look-ahead control point (0: the paper's axle point)
+    heading_nullspace: bool  # β feedback inside the barrier's null space (needs lateral_offset > 0)
+
+
+#: The scalars of a ControlLaw, by name: one record (numpy structured scalar) of the fields of ControlGains,
+#: ReducedModel, APFGains, SpacingProfile and the reference table's scalars, each prefixed by its part.  A
+#: compiled call unboxes one array instead of forty numbers (see ``ControlLaw``).
+LAW_PARTS = {"gains": ControlGains, "model": ReducedModel, "apf": APFGains, "spacing": SpacingProfile,
+             "reference": ReferenceTable}
+LAW_DTYPE = np.dtype([(f"{part}_{name}", "i8" if (part, name) in {("gains", "controller"), ("spacing", "kind")}
+                       else "?" if (part, name) == ("gains", "heading_nullspace") else "f8")
+                      for part, cls in LAW_PARTS.items() for name in cls._fields
+                      if not (part == "reference" and name in ("xs", "dxs", "coeffs", "dcoeffs"))])
+
+
+class ControlLaw(NamedTuple):
+    """Everything constant the kernel needs for one scenario: gains, the nominal model M̄, C̄ (what the
+    controller believes), the potential field, d_f(t), p_a(t) and the obstacle centres (N_o, 2).
+
+    The scalars live in ``params``, a (1,) record array of ``LAW_DTYPE`` (named fields); ``gains_of``,
+    ``model_of``, ``apf_of``, ``spacing_of`` and ``reference_of`` give the parts as named tuples inside
+    compiled code, and the properties of the same names outside it."""
+
+    params: np.ndarray
+    ref_xs: np.ndarray
+    ref_dxs: np.ndarray
+    ref_coeffs: np.ndarray
+    ref_dcoeffs: np.ndarray
+    obstacles: np.ndarray
+
+    @classmethod
+    def build(cls, gains: ControlGains, model: ReducedModel, apf: APFGains, spacing: SpacingProfile,
+              reference: ReferenceTable, obstacles: np.ndarray) -> ControlLaw:
+        params = np.zeros(1, dtype=LAW_DTYPE)
+        parts = {"gains": gains, "model": model, "apf": apf, "spacing": spacing, "reference": reference}
+        for part, value in parts.items():
+            for name in type(value)._fields:
+                key = f"{part}_{name}"
+                if key in LAW_DTYPE.names:
+                    params[key] = getattr(value, name)
+        return cls(params, reference.xs, reference.dxs, reference.coeffs, reference.dcoeffs,
+                   np.ascontiguousarray(obstacles, dtype=float).reshape(-1, 2))
+
+    def _part(self, part: str):
+        cls = LAW_PARTS[part]
+        rec = self.params[0]
+        arrays = {"xs": self.ref_xs, "dxs": self.ref_dxs, "coeffs": self.ref_coeffs, "dcoeffs": self.ref_dcoeffs}
+        return cls(*(arrays[name] if part == "reference" and name in arrays else rec[f"{part}_{name}"].item()
+                     for name in cls._fields))
+
+    @property
+    def gains(self) -> ControlGains:
+        return self._part("gains")
+
+    @property
+    def model(self) -> ReducedModel:
+        return self._part("model")
+
+    @property
+    def apf(self) -> APFGains:
+        return self._part("apf")
+
+    @property
+    def spacing(self) -> SpacingProfile:
+        return self._part("spacing")
+
+    @property
+    def reference(self) -> ReferenceTable:
+        return self._part("reference")
+
+
+@njit(cache=True, inline="always")
+def gains_of(law) -> ControlGains:
+    p = law.params[0]
+    return ControlGains(p.gains_controller, p.gains_lambda_a, p.gains_P, p.gains_k_beta, p.gains_k1, p.gains_k2,
+                        p.gains_eps_omega, p.gains_Kp, p.gains_Kd, p.gains_kappa, p.gains_K_L,
+                        p.gains_robust_gain_cap, p.gains_heading_offset, p.gains_ebar, p.gains_eta_max,
+                        p.gains_lateral_offset, p.gains_heading_nullspace)
+
+
+@njit(cache=True, inline="always")
+def model_of(law) -> ReducedModel:
+    p = law.params[0]
+    return ReducedModel(p.model_m, p.model_inertia, p.model_ell, p.model_sign23, p.model_coupling)
+
+
+@njit(cache=True, inline="always")
+def apf_of(law) -> APFGains:
+    p = law.params[0]
+    return APFGains(p.apf_k_a, p.apf_k_v, p.apf_k_v_bar, p.apf_d_min, p.apf_d_max, p.apf_k_o, p.apf_do_min,
+                    p.apf_do_max)
+
+
+@njit(cache=True, inline="always")
+def spacing_of(law) -> SpacingProfile:
+    p = law.params[0]
+    return SpacingProfile(p.spacing_kind, p.spacing_value, p.spacing_amplitude, p.spacing_frequency,
+                          p.spacing_rate)
+
+
+@njit(cache=True, inline="always")
+def reference_of(law) -> ReferenceTable:
+    p = law.params[0]
+    return ReferenceTable(p.reference_speed, p.reference_length, p.reference_ds, law.ref_xs, law.ref_dxs,
+                          law.ref_coeffs, law.ref_dcoeffs)
+
+
+@njit(cache=True, inline="always")
+def take(buf, k, size):
+    """``buf[k:k + size]`` and the next offset: the building block of the named views."""
+    return buf[k:k + size], k + size
+
+
+class Command(NamedTuple):
+    """What the control stage hands on: τ and its parts (N, 3), α̇, β, ψ^a (N,), f (N, 2) and, per ring
+    pair k = (k, k+1 mod N), ξ and d (N,); ``clamped`` (1,) counts the pairs whose barrier was clamped.
+    The arrays are named views of ``buffer`` (``command_views``), which is what a compiled call is handed."""
+
+    tau: np.ndarray  # τ = τ_g1 + τ_g2 + τ_s + τ_r (Eq. 22)
+    tau_g1: np.ndarray  # M̄Γ + C̄q̇ (Eq. 32)
+    tau_g2: np.ndarray  # M̄χμ* (Eq. 32)
+    tau_s: np.ndarray  # Eq. 34
+    tau_r: np.ndarray  # τ_r (ARC, Eq. 43), τ_L (LQR, Eq. 70) or zeros (nominal)
+    alpha_dot: np.ndarray  # Eq. 42
+    beta: np.ndarray  # Eq. 33
+    psi_a: np.ndarray  # Eq. 9
+    f: np.ndarray  # Eq. 5
+    xi: np.ndarray  # Eq. 17
+    d_adj: np.ndarray  # Eq. 13
+    clamped: np.ndarray  # (1,)
+    buffer: np.ndarray  # the flat array all of the above are views of
+
+    @classmethod
+    def zeros(cls, n: int) -> Command:
+        return command_views(np.zeros(command_size(n)), n)
+
+    def copy_into(self, other: Command) -> None:
+        other.buffer[...] = self.buffer
+
+
+def command_size(n: int) -> int:
+    """Length of the flat buffer behind a :class:`Command` for N vehicles (``command_views``' layout)."""
+    return 22 * n + 1
+
+
+@njit(cache=True)
+def command_views(buf, n):
+    """The :class:`Command` of N vehicles as views of ``buf`` (length ``command_size(n)``), in field order."""
+    tau, k = take(buf, 0, 3 * n)
+    tau_g1, k = take(buf, k, 3 * n)
+    tau_g2, k = take(buf, k, 3 * n)
+    tau_s, k = take(buf, k, 3 * n)
+    tau_r, k = take(buf, k, 3 * n)
+    alpha_dot, k = take(buf, k, n)
+    beta, k = take(buf, k, n)
+    psi_a, k = take(buf, k, n)
+    f, k = take(buf, k, 2 * n)
+    xi, k = take(buf, k, n)
+    d_adj, k = take(buf, k, n)
+    clamped, k = take(buf, k, 1)
+    if k != buf.shape[0]:
+        raise ValueError("command buffer of the wrong length")
+    return Command(tau.reshape((n, 3)), tau_g1.reshape((n, 3)), tau_g2.reshape((n, 3)), tau_s.reshape((n, 3)),
+                   tau_r.reshape((n, 3)), alpha_dot, beta, psi_a, f.reshape((n, 2)), xi, d_adj, clamped, buf)
+
+
+class ControlWork(NamedTuple):
+    """Scratch arrays of one kernel evaluation (N vehicles = N ring pairs); nothing in here is an output.
+    They are named views of one flat buffer (``work_views``), so a call hands numba one array, not twenty."""
+
+    pa: np.ndarray  # (2,) p_a
+    pad: np.ndarray  # (2,) ṗ_a
+    fd: np.ndarray  # (N, 2) ḟ
+    gamma_p: np.ndarray  # (N, 2) planar part of Γ (Eq. 26)
+    gamma_psi: np.ndarray  # (N,) Γ_ψ = b_a
+    psid_a: np.ndarray  # (N,) ψ̇^a
+    nu: np.ndarray  # (N, 2) the null-space input ν (Eq. 31)
+    cq: np.ndarray  # (N, 3) C̄ q̇
+    ks: np.ndarray  # (N,) heading-acceleration feedback of τ_s
+    kr: np.ndarray  # (N,) ... of τ_r (ARC) or τ_L (LQR)
+    u: np.ndarray  # (N, 2) ring pairs' unit vectors
+    ddot: np.ndarray  # (N,) ḋ
+    kappa: np.ndarray  # (N,) curvature term of d̈
+    xid: np.ndarray  # (N,) ξ̇
+    dxi: np.ndarray  # (N,) ξ'
+    ddxi: np.ndarray  # (N,) ξ''
+    edot: np.ndarray  # (N,) ė
+    mu: np.ndarray  # (N, 2) μ* (Eq. 30)
+    h1: np.ndarray  # (N,) h1 (Eq. 28)
+    solve: np.ndarray  # (8, N) the cyclic solve's scratch
+
+
+def work_size(n: int) -> int:
+    """Length of the flat buffer behind a :class:`ControlWork` for N vehicles (``work_views``' layout)."""
+    return 4 + 32 * n
+
+
+@njit(cache=True)
+def work_views(buf, n):
+    """The :class:`ControlWork` of N vehicles as views of ``buf`` (length ``work_size(n)``), in field order."""
+    pa, k = take(buf, 0, 2)
+    pad, k = take(buf, k, 2)
+    fd, k = take(buf, k, 2 * n)
+    gamma_p, k = take(buf, k, 2 * n)
+    gamma_psi, k = take(buf, k, n)
+    psid_a, k = take(buf, k, n)
+    nu, k = take(buf, k, 2 * n)
+    cq, k = take(buf, k, 3 * n)
+    ks, k = take(buf, k, n)
+    kr, k = take(buf, k, n)
+    u, k = take(buf, k, 2 * n)
+    ddot, k = take(buf, k, n)
+    kappa, k = take(buf, k, n)
+    xid, k = take(buf, k, n)
+    dxi, k = take(buf, k, n)
+    ddxi, k = take(buf, k, n)
+    edot, k = take(buf, k, n)
+    mu, k = take(buf, k, 2 * n)
+    h1, k = take(buf, k, n)
+    solve, k = take(buf, k, 8 * n)
+    if k != buf.shape[0]:
+        raise ValueError("control work buffer of the wrong length")
+    return ControlWork(pa, pad, fd.reshape((n, 2)), gamma_p.reshape((n, 2)), gamma_psi, psid_a, nu.reshape((n, 2)),
+                       cq.reshape((n, 3)), ks, kr, u.reshape((n, 2)), ddot, kappa, xid, dxi, ddxi, edot,
+                       mu.reshape((n, 2)), h1, solve.reshape((8, n)))
 
 
 @njit(cache=True, inline="always")
@@ -60,48 +295,52 @@ def smoothing_factor(Pi: float, eps: float) -> float:
 
 
 @njit(cache=True)
-def control_kernel(t, q, qd, alpha, prm, kinds, obstacles, ref_xs, ref_dxs, ref_c, ref_dc,
-                   tau, tau_g1, tau_g2, tau_s, tau_r, alpha_dot, beta, psi_a, f, xi, d, work):
-    """One evaluation of the controller for all N vehicles.  Inputs q, qd (N, 3), alpha (N,); outputs
-    written in place; ``work`` is a (WORK_ROWS, N) scratch array.  Returns the number of clamped barrier pairs."""
+def control_kernel(t, q, qd, alpha, law, scratch, out_buffer):
+    """One evaluation of the controller for all N vehicles: inputs q, qd (N, 3), alpha (N,), the
+    :class:`ControlLaw` ``law``; outputs written in place into the :class:`Command` whose ``buffer`` is
+    ``out_buffer`` (no allocation); ``scratch`` is the buffer of a :class:`ControlWork`.  Returns the number
+    of clamped barrier pairs (also in ``clamped[0]``)."""
     n = q.shape[0]
-    ctrl = kinds[0]
-    sp_kind = kinds[1]
-    heading_nullspace = kinds[2] != 0
-    m = prm[_M]
-    inertia = prm[_INERTIA]
-    ell = prm[_ELL] * prm[_COUPLING]
-    sg = prm[_SIGN23]
+    work = work_views(scratch, n)
+    out = command_views(out_buffer, n)
+    g = gains_of(law)
+    mdl = model_of(law)
+    tau, tau_g1, tau_g2, tau_s, tau_r = out.tau, out.tau_g1, out.tau_g2, out.tau_s, out.tau_r
+    alpha_dot, beta, psi_a, f, xi, d = out.alpha_dot, out.beta, out.psi_a, out.f, out.xi, out.d_adj
+    ctrl = g.controller
+    heading_nullspace = g.heading_nullspace
+    m = mdl.m
+    inertia = mdl.inertia
+    ell = mdl.ell * mdl.coupling
+    sg = mdl.sign23
 
-    pax, pay, pavx, pavy = attraction_point(t, prm[_RSPEED], prm[_RLEN], prm[_RDS], ref_xs, ref_dxs,
-                                            ref_c, ref_dc)
-    pa = work[20, :2]
-    pad = work[21, :2]
+    pax, pay, pavx, pavy = attraction_point(t, reference_of(law))
+    pa = work.pa
+    pad = work.pad
     pa[0] = pax
     pa[1] = pay
     pad[0] = pavx
     pad[1] = pavy
-    df, dfd, dfdd = reference_distance(t, sp_kind, prm[_SPV], prm[_SPA], prm[_SPF], prm[_SPR])
+    df, dfd, dfdd = reference_distance(t, spacing_of(law))
 
     p = q[:, :2]
     pd = qd[:, :2]
-    fd = work[8:10].T  # (N, 2) views into scratch rows
-    apf_guidance(p, pd, pa, pad, obstacles, prm[_KA], prm[_KV], prm[_KVB], prm[_DMIN], prm[_DMAX],
-                 prm[_KO], prm[_DOMIN], prm[_DOMAX], f, fd)
+    fd = work.fd
+    apf_guidance(p, pd, pa, pad, law.obstacles, apf_of(law), f, fd)
 
-    gamma_p = work[10:12].T
-    nu = work[12:14].T
-    nvec = work[14:17].T  # C̄ q̇ per vehicle
-    ks_all = work[32]  # heading-acceleration feedback of τ_s per vehicle: M̄⁻¹τ_s = -ks e3
-    kr_all = work[33]  # ... and of τ_r (ARC) or τ_L (LQR)
-    lat = prm[_LAT]
+    gamma_p = work.gamma_p
+    nu = work.nu
+    nvec = work.cq  # C̄ q̇ per vehicle
+    ks_all = work.ks  # heading-acceleration feedback of τ_s per vehicle: M̄⁻¹τ_s = -ks e3
+    kr_all = work.kr  # ... and of τ_r (ARC) or τ_L (LQR)
+    lat = g.lateral_offset
     for i in range(n):
         psi = q[i, 2]
-        pa_i, pad_i = desired_heading(f[i, 0], f[i, 1], fd[i, 0], fd[i, 1], psi, qd[i, 2], prm[_F0])
+        pa_i, pad_i = desired_heading(f[i, 0], f[i, 1], fd[i, 0], fd[i, 1], psi, qd[i, 2], g.heading_offset)
         psi_a[i] = pa_i
-        b, b_a, bet = heading_constraint(psi, qd[i, 2], pa_i, pad_i, prm[_LAMBDA])
+        b, b_a, bet = heading_constraint(psi, qd[i, 2], pa_i, pad_i, g.lambda_a)
         beta[i] = bet
-        if prm[_COUPLING] != 0.0:
+        if mdl.coupling != 0.0:
             n1, n2, n3 = velocity_terms(m, ell, psi, qd[i, 0], qd[i, 1], qd[i, 2])
         else:
             n1, n2, n3 = 0.0, 0.0, 0.0
@@ -114,30 +353,30 @@ def control_kernel(t, q, qd, alpha, prm, kinds, obstacles, ref_xs, ref_dxs, ref_
         w2 = sg * m * ell * math.cos(psi)
         gamma_p[i, 0] = a1 - w1 / m * (b_a - a3)
         gamma_p[i, 1] = a2 - w2 / m * (b_a - a3)
-        work[17, i] = b_a  # Γ_ψ
-        work[18, i] = pad_i  # ψ̇^a, for τ_L
+        work.gamma_psi[i] = b_a  # Γ_ψ
+        work.psid_a[i] = pad_i  # ψ̇^a, for τ_L
         # β feedback of τ_s (Eq. 34) and τ_r (Eqs. 40-43) or τ_L (Eq. 70), as heading accelerations
         ks = 0.0
         kr = 0.0
         alpha_dot[i] = 0.0
         if ctrl == 1:  # ARC
-            ks = prm[_KBETA] * bet / prm[_P]
+            ks = g.k_beta * bet / g.P
             v2 = qd[i, 0] * qd[i, 0] + qd[i, 1] * qd[i, 1] + qd[i, 2] * qd[i, 2]
             Pi = (math.sqrt(v2) + 1.0) ** 2
-            om = smoothing_factor(Pi, prm[_EPS])
+            om = smoothing_factor(Pi, g.eps_omega)
             gain = om * (alpha[i] * Pi) ** 2
-            if gain > prm[_CAP]:
-                gain = prm[_CAP]
-            kr = bet / prm[_P] * gain
-            alpha_dot[i] = prm[_K1] * Pi * om * abs(bet) - prm[_K2] * alpha[i]
+            if gain > g.robust_gain_cap:
+                gain = g.robust_gain_cap
+            kr = bet / g.P * gain
+            alpha_dot[i] = g.k1 * Pi * om * abs(bet) - g.k2 * alpha[i]
         elif ctrl == 2:  # LQR comparison
-            ks = prm[_KBETA] * bet / prm[_P]
-            kr = prm[_KAPPA] * prm[_KL] * (qd[i, 2] - pad_i)
+            ks = g.k_beta * bet / g.P
+            kr = g.kappa * g.K_L * (qd[i, 2] - pad_i)
         ks_all[i] = ks
         kr_all[i] = kr
         # ν of Eq. 31: drive the translational velocity toward the guidance vector
-        nx = -prm[_LAMBDA] * (pd[i, 0] - f[i, 0])
-        ny = -prm[_LAMBDA] * (pd[i, 1] - f[i, 1])
+        nx = -g.lambda_a * (pd[i, 0] - f[i, 0])
+        ny = -g.lambda_a * (pd[i, 1] - f[i, 1])
         if heading_nullspace:
             # keep the paper's ν (on a look-ahead control point it steers the heading toward f) and add the
             # β feedback of τ_s and τ_r / τ_L as the lateral acceleration L ψ̈ that it takes at c = p + L h
@@ -146,22 +385,22 @@ def control_kernel(t, q, qd, alpha, prm, kinds, obstacles, ref_xs, ref_dxs, ref_
         nu[i, 0] = nx
         nu[i, 1] = ny
 
-    u = work[0:2].T
-    ddot = work[2]
-    kappa = work[3]
-    xid = work[4]
-    dxi = work[5]
-    ddxi = work[6]
-    edot = work[7]
-    clamped = ring_barrier(p, pd, df, dfd, prm[_EBAR], prm[_ETAMAX], d, u, ddot, kappa, xi, xid, dxi, ddxi,
+    u = work.u
+    ddot = work.ddot
+    kappa = work.kappa
+    xid = work.xid
+    dxi = work.dxi
+    ddxi = work.ddxi
+    edot = work.edot
+    clamped = ring_barrier(p, pd, df, dfd, g.ebar, g.eta_max, d, u, ddot, kappa, xi, xid, dxi, ddxi,
                            edot)
-    mu = work[22:24].T
-    h1 = work[19]
-    transformed_constraint_input(u, kappa, xi, xid, dxi, ddxi, edot, dfdd, gamma_p, nu, prm[_KP], prm[_KD],
-                                 mu, h1, work[24:32])
+    mu = work.mu
+    h1 = work.h1
+    transformed_constraint_input(u, kappa, xi, xid, dxi, ddxi, edot, dfdd, gamma_p, nu, g.Kp, g.Kd,
+                                 mu, h1, work.solve)
     for i in range(n):
         psi = q[i, 2]
-        g1, g2, g3 = mass_multiply(m, inertia, ell, psi, sg, gamma_p[i, 0], gamma_p[i, 1], work[17, i])
+        g1, g2, g3 = mass_multiply(m, inertia, ell, psi, sg, gamma_p[i, 0], gamma_p[i, 1], work.gamma_psi[i])
         tau_g1[i, 0] = g1 + nvec[i, 0]
         tau_g1[i, 1] = g2 + nvec[i, 1]
         tau_g1[i, 2] = g3 + nvec[i, 2]
@@ -181,32 +420,16 @@ def control_kernel(t, q, qd, alpha, prm, kinds, obstacles, ref_xs, ref_dxs, ref_
         tau_r[i, 2] = -kr * e3
         for k in range(3):
             tau[i, k] = tau_g1[i, k] + tau_g2[i, k] + tau_s[i, k] + tau_r[i, k]
+    out.clamped[0] = clamped
     return clamped
-
-
-@dataclass(frozen=True)
-class Command:
-    """What the controller asks for at one instant; shapes (N, 3) unless noted."""
-
-    tau: np.ndarray
-    tau_g1: np.ndarray
-    tau_g2: np.ndarray
-    tau_s: np.ndarray
-    tau_r: np.ndarray  # τ_r (ARC), τ_L (LQR) or zeros (nominal)
-    alpha_dot: np.ndarray  # (N,)
-    beta: np.ndarray  # (N,)
-    psi_a: np.ndarray  # (N,)
-    f: np.ndarray  # (N, 2)
-    xi: np.ndarray  # (N,) ring pairs
-    d_adj: np.ndarray  # (N,) ring pairs
-    clamped: int  # ring pairs whose barrier argument was clamped at ±η_max
 
 
 class Controller:
     """The paper's controller for one scenario: ``controller(t, q, qd, alpha) -> Command``.
 
     ``q``, ``qd``: (N, 3) generalized coordinates [x, y, ψ] and rates, ``alpha``: (N,) adaptive estimates.
-    The nominal model is the scenario's vehicle (m̄, Ī, ℓ) with the scenario's model variant.
+    The nominal model is the scenario's ``[nominal]`` vehicle (``[vehicle]`` unless the scenario says
+    otherwise: what the controller believes) in the scenario's model variant.
 
     ``heading_lateral_offset`` L > 0 (not the paper's; set by the MuJoCo ``lookahead`` realization, which
     hands the controller control points c = p + L h instead of axle points) pursues the heading task inside
@@ -218,63 +441,50 @@ class Controller:
     #: |η| at which the barrier is clamped (see ``barrier``); 1 - 1e-9 keeps ξ finite (|ξ| ≤ 10.7).
     eta_max = 1.0 - 1e-9
 
-    def __init__(self, scenario: Scenario, controller: str | None = None, *, heading_lateral_offset: float = 0.0,
+    def __init__(self, scenario, controller: str | None = None, *, heading_lateral_offset: float = 0.0,
                  eta_max: float | None = None):
         self.scenario = scenario
         c = scenario.control
         name = controller or c.controller
-        if name not in CONTROLLERS:
-            raise ValueError(f"unknown controller {name!r}; choose one of {sorted(CONTROLLERS)}")
+        code = CONTROLLERS[name]  # an unknown name fails here, with a did-you-mean
         self.name = name
         self.n = scenario.n_vehicles
-        ref = scenario.reference
-        self.reference = ReferenceCurve.from_points(ref.points, degree=ref.degree, speed=ref.speed,
-                                                    traverse_time=ref.traverse_time)
-        v, a, sp = scenario.vehicle, scenario.apf, scenario.spacing
-        sign23, coupling = VARIANTS[scenario.model.variant]
-        values = dict(
-            m=v.mass, inertia=v.inertia, ell=v.com_offset, sign23=sign23, coupling=coupling,
-            lateral_offset=heading_lateral_offset,
-            k_a=a.k_a, k_v=a.k_v, k_v_bar=a.k_v_bar, d_min=a.d_min, d_max=a.d_max, k_o=a.k_o,
-            do_min=a.do_min, do_max=a.do_max,
-            lambda_a=c.lambda_a, P=c.P, k_beta=c.k_beta, k1=c.k1, k2=c.k2, eps_omega=c.eps_omega, Kp=c.Kp,
-            Kd=c.Kd, kappa=c.kappa, K_L=c.K_L, robust_gain_cap=c.robust_gain_cap,
-            heading_offset=c.heading_offset,
-            ebar=sp.error_bound, sp_value=sp.value, sp_amplitude=sp.amplitude, sp_frequency=sp.frequency,
-            sp_rate=sp.rate, eta_max=self.eta_max if eta_max is None else eta_max,
-            ref_speed=self.reference.speed, ref_length=self.reference.length, ref_ds=self.reference.ds,
-        )
-        self.params = np.array([values[k] for k in _PARAM_NAMES], dtype=float)
-        self.kinds = np.array([CONTROLLERS[name], PROFILES[sp.profile], int(heading_lateral_offset > 0)],
-                              dtype=np.int64)
-        self.obstacles = np.ascontiguousarray(scenario.obstacle_centers())
-        self._work = np.zeros((WORK_ROWS, self.n))
+        self.reference = ReferenceCurve.from_scenario(scenario.reference)
+        gains = ControlGains(
+            controller=code, lambda_a=c.lambda_a, P=c.P, k_beta=c.k_beta, k1=c.k1, k2=c.k2, eps_omega=c.eps_omega,
+            Kp=c.Kp, Kd=c.Kd, kappa=c.kappa, K_L=c.K_L, robust_gain_cap=float(c.robust_gain_cap),
+            heading_offset=c.heading_offset, ebar=scenario.spacing.error_bound,
+            eta_max=float(self.eta_max if eta_max is None else eta_max),
+            lateral_offset=float(heading_lateral_offset), heading_nullspace=bool(heading_lateral_offset > 0))
+        self.law = ControlLaw.build(gains, ReducedModel.of(scenario.nominal_vehicle, scenario.model.variant),
+                              APFGains.from_scenario(scenario.apf), SpacingProfile.from_scenario(scenario.spacing),
+                              self.reference.table, np.ascontiguousarray(scenario.obstacle_centers()))
+        self.work = np.zeros(work_size(self.n))  # the buffer behind a ControlWork (see work_views)
         self.adaptive = name == "arc"
+        self._kernel = None  # the compiled entry for compute_into's argument types (see fastcall)
 
     def alpha0(self) -> np.ndarray:
         return np.full(self.n, self.scenario.control.alpha0)
 
     def reference_distance(self, t: float) -> tuple[float, float, float]:
-        sp = self.scenario.spacing
-        return reference_distance(t, PROFILES[sp.profile], sp.value, sp.amplitude, sp.frequency, sp.rate)
+        """(d_f, ḋ_f, d̈_f) at time t."""
+        return reference_distance(t, SpacingProfile.from_scenario(self.scenario.spacing))
 
     def compute_into(self, t: float, q: np.ndarray, qd: np.ndarray, alpha: np.ndarray, out: Command) -> int:
-        """Evaluate into the arrays of ``out`` (no allocation): the fast path for plants."""
-        r = self.reference
-        return control_kernel(t, q, qd, alpha, self.params, self.kinds, self.obstacles, r.xs, r.dxs, r.coeffs,
-                              r.dcoeffs, out.tau, out.tau_g1, out.tau_g2, out.tau_s, out.tau_r, out.alpha_dot,
-                              out.beta, out.psi_a, out.f, out.xi, out.d_adj, self._work)
+        """Evaluate into the arrays of ``out`` (no allocation): the fast path for plants.  ``q``, ``qd``
+        (N, 3) and ``alpha`` (N,) must be C-contiguous float64 arrays.  Returns the number of clamped barrier
+        pairs."""
+        if self._kernel is None:
+            self._kernel = entry_point(control_kernel, float(t), q, qd, alpha, self.law, self.work, out.buffer)
+        return self._kernel(float(t), q, qd, alpha, self.law, self.work, out.buffer)
 
     def new_command(self) -> Command:
-        n = self.n
-        z3 = lambda: np.zeros((n, 3))  # noqa: E731
-        return Command(z3(), z3(), z3(), z3(), z3(), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros((n, 2)),
-                       np.zeros(n), np.zeros(n), 0)
+        return Command.zeros(self.n)
 
     def __call__(self, t: float, q: np.ndarray, qd: np.ndarray, alpha: np.ndarray | None = None) -> Command:
         q = np.ascontiguousarray(q, dtype=float)
         qd = np.ascontiguousarray(qd, dtype=float)
         alpha = self.alpha0() if alpha is None else np.ascontiguousarray(alpha, dtype=float)
         out = self.new_command()
-        clamped = self.compute_into(float(t), q, qd, alpha, out)
-        return Command(**{**out.__dict__, "clamped": int(clamped)})
+        self.compute_into(float(t), q, qd, alpha, out)
+        return out

@@ -21,9 +21,28 @@ when |f| → 0; then Ḟ = ḟ + f0 ψ̇ h⊥.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+
+
+class APFGains(NamedTuple):
+    """The potential field of Eqs. 5-8 (Table 3): gains and the distance bounds, m."""
+
+    k_a: float  # attraction gain, 1/s
+    k_v: float  # k̲^v, lower-bound (collision avoidance) gain
+    k_v_bar: float  # k̄^v, upper-bound (cohesion) gain
+    d_min: float  # d̲
+    d_max: float  # d̄
+    k_o: float  # obstacle repulsion gain
+    do_min: float  # d̲_o, obstacle safety distance
+    do_max: float  # d̄_o, obstacle activation radius
+
+    @classmethod
+    def from_scenario(cls, apf) -> APFGains:
+        """From a scenario's ``[apf]`` section."""
+        return cls(*(float(getattr(apf, name)) for name in cls._fields))
 
 
 @njit(cache=True, inline="always")
@@ -52,9 +71,9 @@ def cohesion_gain(d: float, k: float, hi: float):
 
 @njit(cache=True)
 def apf_guidance(p: np.ndarray, pd: np.ndarray, pa: np.ndarray, pad: np.ndarray, obstacles: np.ndarray,
-                 k_a: float, k_v: float, k_v_bar: float, d_min: float, d_max: float,
-                 k_o: float, do_min: float, do_max: float, f: np.ndarray, fd: np.ndarray):
+                 apf: APFGains, f: np.ndarray, fd: np.ndarray):
     """f_i (Eq. 5) and ḟ_i for all vehicles; p, pd, f, fd are (N, 2), pa, pad (2,), obstacles (N_o, 2)."""
+    k_a, k_v, k_v_bar, d_min, d_max, k_o, do_min, do_max = apf
     n = p.shape[0]
     for i in range(n):
         f[i, 0] = k_a * (pa[0] - p[i, 0])

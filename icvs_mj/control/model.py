@@ -15,35 +15,37 @@ D = I - mℓ² (> 0 whenever I > mℓ², which the scenario loader checks).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-#: variant -> (sign of M23 = M32 relative to +mℓ cos ψ, whether the COM offset ℓ and C q̇ enter at all)
-VARIANTS = {"paper": (1.0, 1.0), "rigid": (-1.0, 1.0), "point": (1.0, 0.0)}
+from icvs_mj.registry import DISTURBANCE_KINDS, MODEL_VARIANTS
+
+
+class ReducedModel(NamedTuple):
+    """One vehicle's reduced model as the compiled kernels take it (Eqs. 65-67).
+
+    ``sign23``: the sign of M23 = M32 relative to +mℓ cos ψ (``paper`` +1, ``rigid`` -1); ``coupling`` 0
+    drops ℓ and C q̇ (the ``point`` variant), see ``icvs_mj.registry.MODEL_VARIANTS``."""
+
+    m: float  # kg
+    inertia: float  # kg m², about the reference point
+    ell: float  # ℓ, m
+    sign23: float
+    coupling: float
+
+    @classmethod
+    def of(cls, vehicle, variant: str) -> ReducedModel:
+        """The model of a scenario's ``[vehicle]`` (or ``[nominal]``) section in the named variant."""
+        sign23, coupling = MODEL_VARIANTS[variant]
+        return cls(float(vehicle.mass), float(vehicle.inertia), float(vehicle.com_offset), sign23, coupling)
 
 
 @njit(cache=True, inline="always")
 def _coupling(m: float, ell: float, psi: float, sign23: float):
     """(M13, M23): the heading-translation coupling of Eq. 65."""
     return m * ell * math.sin(psi), sign23 * m * ell * math.cos(psi)
-
-
-@njit(cache=True)
-def inertia_matrix(m: float, inertia: float, ell: float, psi: float, sign23: float) -> np.ndarray:
-    """M_i(q) of Eq. 65 (sign23 = +1, as printed) or its rigid-body correction (sign23 = -1)."""
-    w1, w2 = _coupling(m, ell, psi, sign23)
-    out = np.empty((3, 3))
-    out[0, 0] = m
-    out[0, 1] = 0.0
-    out[0, 2] = w1
-    out[1, 0] = 0.0
-    out[1, 1] = m
-    out[1, 2] = w2
-    out[2, 0] = w1
-    out[2, 1] = w2
-    out[2, 2] = inertia
-    return out
 
 
 @njit(cache=True, inline="always")
@@ -74,12 +76,6 @@ def mass_multiply(m: float, inertia: float, ell: float, psi: float, sign23: floa
     return m * a1 + w1 * a3, m * a2 + w2 * a3, w1 * a1 + w2 * a2 + inertia * a3
 
 
-@njit(cache=True, inline="always")
-def inv_mass_33(m: float, inertia: float, ell: float) -> float:
-    """(M_i⁻¹)_33 = 1 / (I - mℓ²): independent of ψ and of the variant."""
-    return 1.0 / (inertia - m * ell * ell)
-
-
 @njit(cache=True)
 def input_matrix(r: float, lw: float, psi: float) -> np.ndarray:
     """T_i of Eq. 68: τ_i = T_i [u^L, u^R]."""
@@ -103,29 +99,62 @@ def wheel_torques(r: float, lw: float, psi: float, t1: float, t2: float, t3: flo
     return 0.5 * r * (F + t3 / lw), 0.5 * r * (F - t3 / lw)
 
 
+class Perturbation(NamedTuple):
+    """The parametric variation of Eq. 69 and the disturbances of Table 2, as the kernels take them.
+
+    m(t) = m̄ (1 + mass_variation sin(variation_frequency t)), likewise I(t); the disturbance on vehicle i,
+    component c (x force, y force, yaw moment, world frame) is amplitude[i, c] (sin or cos)(disturbance_frequency t),
+    cos where ``is_cos[i, c]``.  One set-up for both plants."""
+
+    mass_variation: float
+    inertia_variation: float
+    variation_frequency: float
+    disturbance_frequency: float
+    amplitude: np.ndarray  # (N, 3)
+    is_cos: np.ndarray  # (N, 3) bool
+
+    @classmethod
+    def from_scenario(cls, uncertainty, n: int) -> Perturbation:
+        """From a scenario's ``[uncertainty]`` section for N vehicles (no rows: no disturbance)."""
+        u = uncertainty
+        if u.amplitude:
+            amplitude = np.array(u.amplitude, dtype=float)
+            is_cos = np.array([[DISTURBANCE_KINDS[k] for k in row] for row in u.kind], dtype=np.bool_)
+        else:
+            amplitude, is_cos = np.zeros((n, 3)), np.zeros((n, 3), dtype=np.bool_)
+        return cls(float(u.mass_variation), float(u.inertia_variation), float(u.variation_frequency),
+                   float(u.disturbance_frequency), amplitude, is_cos)
+
+
 @njit(cache=True, inline="always")
-def variation_factors(t: float, mass_variation: float, inertia_variation: float, frequency: float):
+def variation_factors(t: float, pert: Perturbation):
     """Eq. 69: m(t)/m̄ and I(t)/Ī."""
-    s = math.sin(frequency * t)
-    return 1.0 + mass_variation * s, 1.0 + inertia_variation * s
+    s = math.sin(pert.variation_frequency * t)
+    return 1.0 + pert.mass_variation * s, 1.0 + pert.inertia_variation * s
 
 
 @njit(cache=True)
-def disturbance(t: float, frequency: float, amplitude: np.ndarray, is_cos: np.ndarray, out: np.ndarray):
+def disturbance(t: float, pert: Perturbation, out: np.ndarray):
     """Table 2: Ω_i(t) = amplitude_ic · (sin|cos)(frequency t), world-frame [Ωx, Ωy, Ωψ]; out (N, 3)."""
-    s = math.sin(frequency * t)
-    c = math.cos(frequency * t)
+    s = math.sin(pert.disturbance_frequency * t)
+    c = math.cos(pert.disturbance_frequency * t)
+    amplitude = pert.amplitude
+    is_cos = pert.is_cos
     for i in range(amplitude.shape[0]):
         for k in range(3):
             out[i, k] = amplitude[i, k] * (c if is_cos[i, k] else s)
 
 
 @njit(cache=True)
-def reduced_accelerations(q: np.ndarray, qd: np.ndarray, tau: np.ndarray, m: float, inertia: float,
-                          ell: float, sign23: float, coupling: float, extra: np.ndarray, out: np.ndarray):
-    """q̈ = M⁻¹(τ + Ω - C q̇) for every vehicle (Eq. 23); ``extra`` is Ω (N, 3) (zeros for none).
-    ``coupling`` = 0 selects the ``point`` variant (ℓ and C q̇ dropped)."""
-    ell = ell * coupling
+def reduced_accelerations(q: np.ndarray, qd: np.ndarray, tau: np.ndarray, model: ReducedModel, km: float,
+                          ki: float, extra: np.ndarray, out: np.ndarray):
+    """q̈ = M⁻¹(τ + Ω - C q̇) for every vehicle (Eq. 23) with m = km m̄ and I = ki Ī (Eq. 69's factors, 1 for
+    none); ``extra`` is Ω (N, 3) (zeros for none).  ``coupling`` = 0 selects the ``point`` variant."""
+    m = model.m * km
+    inertia = model.inertia * ki
+    sign23 = model.sign23
+    coupling = model.coupling
+    ell = model.ell * coupling
     for i in range(q.shape[0]):
         n1, n2, n3 = velocity_terms(m, ell, q[i, 2], qd[i, 0], qd[i, 1], qd[i, 2])
         n1, n2, n3 = n1 * coupling, n2 * coupling, n3 * coupling

@@ -12,6 +12,7 @@ at the last one once the curve is covered.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -25,10 +26,23 @@ def _polyval(c: np.ndarray, x: float) -> float:
     return acc
 
 
+class ReferenceTable(NamedTuple):
+    """The curve as the compiled kernels take it: arc-length speed and length, the table x(s) on a uniform
+    grid of step ``ds`` with its slopes dx/ds, and the polynomial y(x) and y'(x) (highest power first)."""
+
+    speed: float
+    length: float
+    ds: float
+    xs: np.ndarray
+    dxs: np.ndarray
+    coeffs: np.ndarray
+    dcoeffs: np.ndarray
+
+
 @njit(cache=True)
-def attraction_point(t: float, speed: float, length: float, ds: float, xs: np.ndarray, dxs: np.ndarray,
-                     coeffs: np.ndarray, dcoeffs: np.ndarray):
+def attraction_point(t: float, ref: ReferenceTable):
     """p_a(t) and ṗ_a(t) = speed · unit tangent (zero once the end is reached).  Returns (px, py, vx, vy)."""
+    speed, length, ds, xs, dxs, coeffs, dcoeffs = ref
     s = speed * t
     moving = 1.0
     if s <= 0.0:
@@ -70,6 +84,16 @@ class ReferenceCurve:
     xs: np.ndarray
     dxs: np.ndarray
 
+    @property
+    def table(self) -> ReferenceTable:
+        return ReferenceTable(self.speed, self.length, self.ds, self.xs, self.dxs, self.coeffs, self.dcoeffs)
+
+    @classmethod
+    def from_scenario(cls, reference, n_table: int = 8192) -> ReferenceCurve:
+        """From a scenario's ``[reference]`` section."""
+        return cls.from_points(reference.points, degree=reference.degree, speed=reference.speed,
+                               traverse_time=reference.traverse_time, n_table=n_table)
+
     @classmethod
     def from_points(cls, points, *, degree: int | None = None, speed: float | None = None,
                     traverse_time: float | None = None, n_table: int = 8192) -> ReferenceCurve:
@@ -92,8 +116,7 @@ class ReferenceCurve:
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(p_a, ṗ_a) at time t."""
-        px, py, vx, vy = attraction_point(t, self.speed, self.length, self.ds, self.xs, self.dxs,
-                                          self.coeffs, self.dcoeffs)
+        px, py, vx, vy = attraction_point(t, self.table)
         return np.array([px, py]), np.array([vx, vy])
 
     def sample(self, t: np.ndarray) -> np.ndarray:

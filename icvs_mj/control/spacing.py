@@ -3,25 +3,43 @@
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 from numba import njit
 
-PROFILES = {"constant": 0, "cosine": 1, "exponential": 2}
+from icvs_mj.registry import SPACING_PROFILES
+
+
+class SpacingProfile(NamedTuple):
+    """d_f(t) as the compiled kernels take it; ``kind`` is the code of ``SPACING_PROFILES``."""
+
+    kind: int
+    value: float
+    amplitude: float
+    frequency: float
+    rate: float
+
+    @classmethod
+    def from_scenario(cls, spacing) -> SpacingProfile:
+        """From a scenario's ``[spacing]`` section."""
+        return cls(SPACING_PROFILES[spacing.profile], float(spacing.value), float(spacing.amplitude),
+                   float(spacing.frequency), float(spacing.rate))
 
 
 @njit(cache=True)
-def reference_distance(t: float, kind: int, value: float, amplitude: float, frequency: float, rate: float):
+def reference_distance(t: float, sp: SpacingProfile):
     """(d_f, ḋ_f, d̈_f) at time t.
 
-    kind 0, constant (Eq. 71):     d_f = value
-    kind 1, cosine (Eq. 74):       d_f = value + amplitude cos(frequency t)
-    kind 2, exponential (Eq. 75):  d_f = value + amplitude exp(-rate t)
+    constant (Eq. 71):     d_f = value
+    cosine (Eq. 74):       d_f = value + amplitude cos(frequency t)
+    exponential (Eq. 75):  d_f = value + amplitude exp(-rate t)
     """
-    if kind == 1:
-        c = math.cos(frequency * t)
-        s = math.sin(frequency * t)
-        return (value + amplitude * c, -amplitude * frequency * s, -amplitude * frequency * frequency * c)
-    if kind == 2:
-        e = math.exp(-rate * t)
-        return value + amplitude * e, -amplitude * rate * e, amplitude * rate * rate * e
-    return value, 0.0, 0.0
+    if sp.kind == 1:
+        c = math.cos(sp.frequency * t)
+        s = math.sin(sp.frequency * t)
+        return (sp.value + sp.amplitude * c, -sp.amplitude * sp.frequency * s,
+                -sp.amplitude * sp.frequency * sp.frequency * c)
+    if sp.kind == 2:
+        e = math.exp(-sp.rate * t)
+        return sp.value + sp.amplitude * e, -sp.amplitude * sp.rate * e, sp.amplitude * sp.rate * sp.rate * e
+    return sp.value, 0.0, 0.0

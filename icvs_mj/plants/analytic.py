@@ -8,6 +8,13 @@ M(q, t) q̈ + C(q, q̇, t) q̇ = τ + Ω(t), with m(t), I(t) of Eq. 69 and Ω of
 stiff scipy method (default BDF, the closest to the paper's ode15s) with the scenario's tolerances, stepped
 by hand so that an interrupted run keeps what it computed.
 
+The right-hand side runs the pipeline (``icvs_mj.pipeline``): plant state → sense → communicate →
+control → filter → realize (the identity: τ is the generalized force of the reduced model) → actuate (the
+dynamics).  With passthrough stages it is one compiled call (``closed_loop_rhs``); otherwise every stage is
+called through its public method and the dynamics are ``plant_rhs``, the same compiled tail.  Stages are
+evaluated wherever the solver evaluates the right-hand side: a stage with memory or randomness needs a
+sampled-data treatment on this plant.
+
 The run stops, with an event, when a ring distance reaches the barrier's bound (the arctanh argument
 reaches ±1), when the solver fails, or when the state stops being finite.
 """
@@ -19,50 +26,72 @@ import time
 
 import numpy as np
 from numba import njit
-from scipy.integrate import BDF, LSODA, Radau
 from scipy.optimize import brentq
 
-from icvs_mj.control.controller import _SPA, _SPF, _SPR, _SPV, Controller, control_kernel
-from icvs_mj.control.model import disturbance, reduced_accelerations, variation_factors
-from icvs_mj.control.spacing import reference_distance
+from icvs_mj.control.controller import (
+    Controller,
+    command_views,
+    control_kernel,
+    spacing_of,
+    work_size,
+)
+from icvs_mj.control.fastcall import entry_point
+from icvs_mj.control.model import (
+    Perturbation,
+    ReducedModel,
+    disturbance,
+    reduced_accelerations,
+    variation_factors,
+)
+from icvs_mj.control.spacing import SpacingProfile, reference_distance
+from icvs_mj.pipeline.stages import Pipeline, SwarmState, build_pipeline
 from icvs_mj.plants.base import (
     CommandLog,
     Progress,
+    as_pipeline,
     assemble,
     base_meta,
     budget_event,
     collision_events,
     samples,
 )
+from icvs_mj.registry import SOLVERS
 from icvs_mj.result import Event, RunResult
 from icvs_mj.scenario import Scenario
 
-METHODS = {"BDF": BDF, "Radau": Radau, "LSODA": LSODA}
 #: what a scipy step raises instead of reporting failure when the state or its Jacobian is not finite
 SOLVER_ERRORS = (ArithmeticError, ValueError)
 
 
 @njit(cache=True)
-def _rhs_kernel(t, y, n, prm, kinds, obstacles, ref_xs, ref_dxs, ref_c, ref_dc, plant, dist_amp, dist_cos,
-                work, cmd3, cmd1, fbuf, dy):
-    """dy/dt of the closed loop.  plant = [m̄, Ī, ℓ, sign23, coupling, mass_var, inertia_var, var_freq,
-    dist_freq]."""
+def plant_rhs(t, y, n, tau, cmd_buffer, model, pert, spacing, omega, dy):
+    """dy/dt given the applied generalized force ``tau`` (N, 3) and the controller's command (its buffer;
+    α̇, β, d are read): the perturbed reduced model (Eqs. 23, 69, Table 2) and the quadratures of
+    Eqs. 72-73."""
+    cmd = command_views(cmd_buffer, n)
+    q = y[:3 * n].reshape((n, 3))
+    qd = y[3 * n:6 * n].reshape((n, 3))
+    km, ki = variation_factors(t, pert)
+    disturbance(t, pert, omega)
+    qdd = dy[3 * n:6 * n].reshape((n, 3))
+    reduced_accelerations(q, qd, tau, model, km, ki, omega, qdd)
+    dy[:3 * n] = y[3 * n:6 * n]
+    dy[6 * n:7 * n] = cmd.alpha_dot
+    df = reference_distance(t, spacing)[0]
+    for i in range(n):
+        dy[7 * n + i] = abs(cmd.beta[i])
+        dy[8 * n + i] = abs(cmd.d_adj[i] - df)
+
+
+@njit(cache=True)
+def closed_loop_rhs(t, y, n, law, work, cmd_buffer, model, pert, omega, dy):
+    """dy/dt of the closed loop with passthrough stages: the controller on the state itself, then
+    ``plant_rhs`` with τ as commanded."""
     q = y[:3 * n].reshape((n, 3))
     qd = y[3 * n:6 * n].reshape((n, 3))
     alpha = y[6 * n:7 * n]
-    control_kernel(t, q, qd, alpha, prm, kinds, obstacles, ref_xs, ref_dxs, ref_c, ref_dc, cmd3[0], cmd3[1],
-                   cmd3[2], cmd3[3], cmd3[4], cmd1[0], cmd1[1], cmd1[2], fbuf, cmd1[3], cmd1[4], work)
-    km, ki = variation_factors(t, plant[5], plant[6], plant[7])
-    omega = cmd3[5]
-    disturbance(t, plant[8], dist_amp, dist_cos, omega)
-    qdd = dy[3 * n:6 * n].reshape((n, 3))
-    reduced_accelerations(q, qd, cmd3[0], plant[0] * km, plant[1] * ki, plant[2], plant[3], plant[4], omega, qdd)
-    dy[:3 * n] = y[3 * n:6 * n]
-    dy[6 * n:7 * n] = cmd1[0]
-    df = reference_distance(t, kinds[1], prm[_SPV], prm[_SPA], prm[_SPF], prm[_SPR])[0]
-    for i in range(n):
-        dy[7 * n + i] = abs(cmd1[1, i])
-        dy[8 * n + i] = abs(cmd1[4, i] - df)
+    control_kernel(t, q, qd, alpha, law, work, cmd_buffer)
+    plant_rhs(t, y, n, command_views(cmd_buffer, n).tau, cmd_buffer, model, pert, spacing_of(law), omega, dy)
 
 
 @njit(cache=True)
@@ -97,59 +126,93 @@ def nonfinite_event(t: float, y: np.ndarray, n: int) -> Event:
                  vehicle=vehicle, value=None)
 
 
+class StageRunner:
+    """The stages of one pipeline at one instant, through their public methods, on arrays owned here: the
+    staged path of the right-hand side and of the output log."""
+
+    def __init__(self, pipeline: Pipeline, n: int):
+        self.pipeline = pipeline
+        self.measured = SwarmState.zeros(n)
+        self.belief = SwarmState.zeros(n)
+        self.command = pipeline.control.new_command()
+        self.tau = np.zeros((n, 3))
+
+    def __call__(self, t: float, state: SwarmState, alpha: np.ndarray) -> None:
+        p = self.pipeline
+        p.sense.sense(t, state, self.measured)
+        p.communicate.communicate(t, self.measured, self.belief)
+        p.control.compute_into(t, self.belief.q, self.belief.qd, alpha, self.command)
+        p.filter.filter(t, self.belief, self.command, self.tau)
+
+
 class AnalyticPlant:
-    """Integrates the closed loop of the paper's reduced model with ``scipy.integrate.solve_ivp``."""
+    """Integrates the closed loop of the paper's reduced model with a stiff scipy solver."""
 
     name = "analytic"
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
         n = scenario.n_vehicles
-        v, unc = scenario.vehicle, scenario.uncertainty
-        from icvs_mj.control.model import VARIANTS
-
-        sign23, coupling = VARIANTS[scenario.model.variant]
-        self.plant = np.array([v.mass, v.inertia, v.com_offset, sign23, coupling,
-                               unc.mass_variation, unc.inertia_variation, unc.variation_frequency,
-                               unc.disturbance_frequency])
-        if unc.amplitude:
-            self.dist_amp = np.array(unc.amplitude, dtype=float)
-            self.dist_cos = np.array([[k == "cos" for k in row] for row in unc.kind], dtype=np.bool_)
-        else:
-            self.dist_amp = np.zeros((n, 3))
-            self.dist_cos = np.zeros((n, 3), dtype=np.bool_)
+        # the simulated vehicle is [vehicle]; the controller's belief ([nominal]) is the controller's own
+        self.model = ReducedModel.of(scenario.vehicle, scenario.model.variant)
+        self.perturbation = Perturbation.from_scenario(scenario.uncertainty, n)
+        self.spacing = SpacingProfile.from_scenario(scenario.spacing)
         self.nfev = 0
 
     def make_controller(self, controller: str | None = None) -> Controller:
-        """The paper's controller on the scenario as written."""
+        """The paper's controller on the scenario as written (its nominal model is ``[nominal]``)."""
         return Controller(self.scenario, controller)
 
-    def rhs_function(self, controller: Controller):
-        """The closed-loop right-hand side f(t, y) for solve_ivp (allocates only the returned dy)."""
-        n = self.scenario.n_vehicles
-        work = np.zeros_like(controller._work)
-        cmd3 = np.zeros((6, n, 3))
-        cmd1 = np.zeros((5, n))
-        fbuf = np.zeros((n, 2))
-        r = controller.reference
-        args = (n, controller.params, controller.kinds, controller.obstacles, r.xs, r.dxs, r.coeffs, r.dcoeffs,
-                self.plant, self.dist_amp, self.dist_cos, work, cmd3, cmd1, fbuf)
+    def make_pipeline(self, controller: str | Controller | None = None, **stages) -> Pipeline:
+        """The scenario's pipeline around ``controller`` (a name or a built controller); ``stages``
+        (``sense``, ``communicate``, ``filter``) replace the scenario's."""
+        ctrl = controller if isinstance(controller, Controller) else self.make_controller(controller)
+        return build_pipeline(self.scenario, ctrl, **stages)
 
-        def rhs(t, y):
+    def rhs_function(self, pipeline: Pipeline | Controller):
+        """The closed-loop right-hand side f(t, y) for the solver (allocates only the returned dy)."""
+        pipeline = as_pipeline(self, pipeline)
+        controller = pipeline.control
+        n = self.scenario.n_vehicles
+        cmd = controller.new_command().buffer
+        omega = np.zeros((n, 3))
+        work = np.zeros(work_size(n))
+        model, pert = self.model, self.perturbation
+        y0 = self.initial_state(controller)
+        if pipeline.fusable:
+            law = controller.law
+            kernel = entry_point(closed_loop_rhs, 0.0, y0, n, law, work, cmd, model, pert, omega, y0.copy())
+
+            def rhs(t, y):
+                self.nfev += 1
+                y = np.ascontiguousarray(y, dtype=float)  # the solver's finite-difference Jacobian passes views
+                dy = np.empty_like(y)
+                kernel(float(t), y, n, law, work, cmd, model, pert, omega, dy)
+                return dy
+
+            return rhs
+        stages = StageRunner(pipeline, n)
+        spacing = self.spacing
+        tail = entry_point(plant_rhs, 0.0, y0, n, stages.tau, stages.command.buffer, model, pert, spacing, omega,
+                           y0.copy())
+
+        def staged_rhs(t, y):
             self.nfev += 1
-            y = np.ascontiguousarray(y)  # the solver's finite-difference Jacobian passes column views
+            y = np.ascontiguousarray(y, dtype=float)
             dy = np.empty_like(y)
-            _rhs_kernel(t, y, *args, dy)
+            state = SwarmState(y[:3 * n].reshape(n, 3), y[3 * n:6 * n].reshape(n, 3))
+            stages(float(t), state, y[6 * n:7 * n])
+            tail(float(t), y, n, stages.tau, stages.command.buffer, model, pert, spacing, omega, dy)
             return dy
 
-        return rhs
+        return staged_rhs
 
     def initial_state(self, controller: Controller) -> np.ndarray:
         s = self.scenario
         n = s.n_vehicles
         return np.concatenate([s.q0().ravel(), s.qd0().ravel(), controller.alpha0(), np.zeros(2 * n)])
 
-    def integrate(self, controller: Controller, progress: Progress | None = None):
+    def integrate(self, pipeline: Pipeline, progress: Progress | None = None):
         """Step the scipy solver to the horizon, sampling its dense output on the output grid.
 
         Returns (t, y, events, status) with status "completed", "barrier", "solver", "nonfinite" or
@@ -160,7 +223,8 @@ class AnalyticPlant:
         sim = s.simulation
         n = s.n_vehicles
         ebar = s.spacing.error_bound
-        method = METHODS[sim.solver]
+        method = SOLVERS[sim.solver]
+        controller = pipeline.control
 
         def margin(t, y):  # > 0 while every ring distance is inside the barrier's bounds
             return ring_margin(y, n, controller.reference_distance(t)[0], ebar)[0]
@@ -176,7 +240,7 @@ class AnalyticPlant:
         try:
             with np.errstate(all="ignore"):
                 try:
-                    solver = method(self.rhs_function(controller), 0.0, ys[0].copy(), sim.horizon, rtol=sim.rtol,
+                    solver = method(self.rhs_function(pipeline), 0.0, ys[0].copy(), sim.horizon, rtol=sim.rtol,
                                     atol=sim.atol, max_step=sim.max_step)
                 except SOLVER_ERRORS as exc:
                     status = "solver"
@@ -226,25 +290,31 @@ class AnalyticPlant:
                                 "holds what was computed up to here"))
         return t_out[:k], ys[:k], events, status
 
-    def run(self, controller: Controller, *, progress: Progress | None = None) -> RunResult:
+    def run(self, pipeline: Pipeline | Controller, *, progress: Progress | None = None) -> RunResult:
+        """Simulate ``pipeline`` (or a bare controller, run with the scenario's other stages)."""
+        pipeline = as_pipeline(self, pipeline)
+        controller = pipeline.control
         s = self.scenario
         sim = s.simulation
         n = s.n_vehicles
+        pipeline.reset(n)
         start = time.perf_counter()
-        t, y, events, status = self.integrate(controller, progress)
+        t, y, events, status = self.integrate(pipeline, progress)
         wall = time.perf_counter() - start
         q = y[:, :3 * n].reshape(-1, n, 3)
         qd = y[:, 3 * n:6 * n].reshape(-1, n, 3)
         alpha = y[:, 6 * n:7 * n]
         integrals = {"W_beta_cum": y[:, 7 * n:8 * n], "W_d_cum": y[:, 8 * n:9 * n]}
-        log = CommandLog(len(t), n)
-        cmd = controller.new_command()
+        # the commands at the output samples, through the same stages
+        log = CommandLog(len(t), n, filtered=not pipeline.filter.passthrough)
+        pipeline.reset(n)
+        stages = StageRunner(pipeline, n)
         for k in range(len(t)):
-            controller.compute_into(float(t[k]), q[k], qd[k], alpha[k], cmd)
-            log.store(k, cmd)
+            stages(float(t[k]), SwarmState(q[k], qd[k]), alpha[k])
+            log.store(k, stages.command, stages.tau)
         arrays = assemble(s, controller, t, q, qd, alpha, log.truncate(len(t)), extra=integrals)
         events += collision_events(s, t, q)
-        meta = base_meta(s, self.name, controller)
+        meta = base_meta(s, self.name, pipeline)
         meta.update(completed=status == "completed", status=status, interrupted=status == "interrupted",
                     solver=sim.solver, nfev=int(self.nfev), integration_wall_time_s=wall, t_end=float(t[-1]))
         return RunResult(arrays, meta, sorted(events, key=lambda e: e.time))

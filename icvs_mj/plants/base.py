@@ -1,8 +1,9 @@
 """The plant contract shared by the analytic and the MuJoCo plant, and what they have in common.
 
-A plant is built from a scenario and runs the *same* :class:`~icvs_mj.control.controller.Controller`
-object to the horizon (or until it has to stop), returning a :class:`~icvs_mj.result.RunResult`.
-Plants are picked by name from :data:`PLANTS`, which rejects unknown names.
+A plant is built from a scenario and runs a :class:`~icvs_mj.pipeline.Pipeline` (the stages around the
+*same* :class:`~icvs_mj.control.controller.Controller` class) to the horizon (or until it has to stop),
+returning a :class:`~icvs_mj.result.RunResult`.  Plants are picked by name from
+:data:`icvs_mj.registry.PLANTS`, which rejects unknown names.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import numpy as np
 
 from icvs_mj.control.controller import Command, Controller
 from icvs_mj.control.model import wheel_torques
+from icvs_mj.pipeline.stages import Pipeline
 from icvs_mj.result import Event, RunResult
 from icvs_mj.scenario import Scenario
 
@@ -24,13 +26,25 @@ Progress = Callable[[float], None]
 
 class Plant(Protocol):
     """``Plant(scenario)``; ``make_controller(name)`` builds the controller as this plant runs it (the same
-    :class:`Controller` class, configured by the plant's realization); ``run(controller)`` simulates."""
+    :class:`Controller` class, configured by the plant's realization); ``make_pipeline(controller, **stages)``
+    puts the scenario's stages (or the ones given) around it; ``run(pipeline)`` simulates."""
 
     name: str
 
     def make_controller(self, controller: str | None = None) -> Controller: ...
 
-    def run(self, controller: Controller, *, progress: Progress | None = None) -> RunResult: ...
+    def make_pipeline(self, controller: str | Controller | None = None, **stages) -> Pipeline: ...
+
+    def run(self, pipeline: Pipeline | Controller, *, progress: Progress | None = None) -> RunResult: ...
+
+
+def as_pipeline(plant: Plant, pipeline: Pipeline | Controller) -> Pipeline:
+    """``pipeline`` itself, or the scenario's pipeline around a bare controller."""
+    if isinstance(pipeline, Pipeline):
+        return pipeline
+    if isinstance(pipeline, Controller):
+        return plant.make_pipeline(pipeline)
+    raise TypeError(f"{plant.name} plant: run() takes a Pipeline or a Controller, got {type(pipeline).__name__}")
 
 
 def samples(horizon: float, dt: float) -> np.ndarray:
@@ -43,19 +57,29 @@ def samples(horizon: float, dt: float) -> np.ndarray:
 
 
 class CommandLog:
-    """Preallocated arrays for the controller's outputs at K samples (shared by both plants)."""
+    """Preallocated arrays for the controller's outputs at K samples (shared by both plants).  ``tau`` is the
+    applied generalized force (after the filter stage); with ``filtered`` the controller's own τ is kept
+    beside it as ``tau_nominal``."""
 
     FIELDS3 = ("tau", "tau_g1", "tau_g2", "tau_s", "tau_r")
     FIELDS1 = ("beta", "psi_a", "xi", "d_adj")
 
-    def __init__(self, k: int, n: int):
+    def __init__(self, k: int, n: int, filtered: bool = False):
         self.arrays = {f: np.zeros((k, n, 3)) for f in self.FIELDS3}
         self.arrays.update({f: np.zeros((k, n)) for f in self.FIELDS1})
         self.arrays["f"] = np.zeros((k, n, 2))
+        self.filtered = filtered
+        if filtered:
+            self.arrays["tau_nominal"] = np.zeros((k, n, 3))
 
-    def store(self, k: int, cmd: Command) -> None:
-        for name, arr in self.arrays.items():
-            arr[k] = getattr(cmd, name)
+    def store(self, k: int, cmd: Command, tau: np.ndarray | None = None) -> None:
+        """Sample k of ``cmd``; ``tau`` is the applied τ (default: the command's)."""
+        for name in self.FIELDS3 + self.FIELDS1 + ("f",):
+            self.arrays[name][k] = getattr(cmd, name)
+        if tau is not None:
+            self.arrays["tau"][k] = tau
+        if self.filtered:
+            self.arrays["tau_nominal"][k] = cmd.tau
 
     def truncate(self, k: int) -> dict[str, np.ndarray]:
         return {name: arr[:k] for name, arr in self.arrays.items()}
@@ -116,11 +140,11 @@ def budget_event(t: float, limit: float) -> Event:
                  f"t = {t:.6g} s and was stopped there", value=float(limit))
 
 
-def base_meta(scenario: Scenario, plant: str, controller: Controller) -> dict:
-    return {"scenario": scenario.name, "plant": plant, "controller": controller.name,
+def base_meta(scenario: Scenario, plant: str, pipeline: Pipeline) -> dict:
+    return {"scenario": scenario.name, "plant": plant, "controller": pipeline.control.name,
             "model": scenario.model.variant, "n_vehicles": scenario.n_vehicles,
-            "horizon": scenario.simulation.horizon}
+            "horizon": scenario.simulation.horizon, "stages": pipeline.describe()}
 
 
-__all__ = ["Plant", "Progress", "samples", "CommandLog", "assemble", "collision_events", "base_meta", "budget_event",
-           "RunResult", "Event"]
+__all__ = ["Plant", "Progress", "as_pipeline", "samples", "CommandLog", "assemble", "collision_events", "base_meta",
+           "budget_event", "RunResult", "Event"]

@@ -4,8 +4,11 @@ The loop owns time.  Every control period (an integer number of physics steps) i
 
 1. reads each vehicle's planar pose q = [x, y, ψ] (axle midpoint; world yaw, unwrapped) and q̇ (world
    velocity of the axle midpoint; world yaw rate), from qpos/qvel directly (``read_planar_state``);
-2. hands the controller the state its realization asks for (axle points, or look-ahead control points),
-   gets τ and its parts, and turns τ into wheel torques (``realization``);
+2. runs the pipeline (``icvs_mj.pipeline``): sense → communicate → the realization's view of the state
+   (axle points, or look-ahead control points) → control → filter → realize (τ into wheel torques,
+   ``realization``).  With passthrough stages this is one compiled call (``control_step``); otherwise the
+   stages are called through their public methods around the same compiled pieces (``observe``,
+   ``finish_step``);
 3. applies them, the Table 2 disturbances as world-frame forces at the axle midpoint plus yaw moments
    (``xfrc_applied``, moved to the body's centre of mass), and the Eq. 69 mass and inertia variation by
    scaling every body of each vehicle at run time (non-simple bodies take it at once);
@@ -26,29 +29,31 @@ from __future__ import annotations
 
 import math
 import time
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
 from numba import njit
 
 from icvs_mj.control.controller import (
-    _RDS,
-    _RLEN,
-    _RSPEED,
-    _SPA,
-    _SPF,
-    _SPR,
-    _SPV,
     Controller,
+    command_views,
     control_kernel,
+    gains_of,
+    reference_of,
+    spacing_of,
+    take,
 )
+from icvs_mj.control.fastcall import entry_point
 from icvs_mj.control.heading import wrap_angle
-from icvs_mj.control.model import disturbance, variation_factors
+from icvs_mj.control.model import Perturbation, disturbance, variation_factors
 from icvs_mj.control.reference import attraction_point
 from icvs_mj.control.spacing import reference_distance
-from icvs_mj.plants.base import CommandLog, Progress, assemble, base_meta, budget_event, samples
+from icvs_mj.errors import ScenarioError
+from icvs_mj.pipeline.stages import Pipeline, SwarmState, build_pipeline
+from icvs_mj.plants.base import CommandLog, Progress, as_pipeline, assemble, base_meta, budget_event, samples
 from icvs_mj.plants.mujoco.realization import control_point_state, make_realization, realize
-from icvs_mj.plants.mujoco.scene import SceneIndex, build_scene, compile_scene
+from icvs_mj.plants.mujoco.scene import SceneIndex, build_scene, compile_scene, nominal_vehicle_model
 from icvs_mj.plants.mujoco.vehicle import NonholonomicVehicle
 from icvs_mj.result import Event, RunResult
 from icvs_mj.scenario import Scenario
@@ -196,53 +201,174 @@ def slip(q, qd, wheel_rate, r, lw, wheel_slip, lateral):
             wheel_slip[i, k] = (rw - vw) / den
 
 
-@njit(cache=True)
-def control_step(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, qadr, vadr, wdof, wqpos, act, chassis, com_ahead,
-                 body_ids, body_count, mass0, inertia0, prm, kinds, obstacles, ref_xs, ref_dxs, ref_c, ref_dc, work,
-                 real_kind, L, veh, limit, yaw_priority, unc, dist_amp, dist_cos, mon, obst_r, prev_yaw, q, qd, qc,
-                 qdc, wheel_rate, pose, tilt, u, omega, alpha, alpha_used, tau, tau_g1, tau_g2, tau_s, tau_r,
-                 alpha_dot, beta, psi_a, f, xi, d_adj, W, integrand, outside, left, status, touched, wheel_angle):
-    """One control period, everything but the physics: read the state, evaluate the controller on the
-    realization's control points, realise τ as wheel torques, check safety, accumulate the metric
-    integrals (trapezoid), advance α (explicit Euler) and write the inputs for the next physics steps.
+class SceneAddresses(NamedTuple):
+    """Where each vehicle lives in MuJoCo's arrays (from ``SceneIndex``), and the masses Eq. 69 scales."""
 
-    mon = [R_v, ē, λ_a, dt, first, ω_0 of the motors]; unc = [mass_var, inertia_var, var_freq, dist_freq]; W, integrand (3, N):
-    Eq. 72 with ψ^a = atan2(f), the same against the controller's own ψ^a, and Eq. 73.  Returns the number
-    of clamped barrier pairs; status[0] != 0 asks the loop to stop (see ``monitor``), status[4] = pairs that
-    just left the barrier's bounds."""
-    n = q.shape[0]
-    read_planar_state(qpos, qvel, qadr, vadr, wdof, prev_yaw, q, qd, wheel_rate, pose, tilt, wqpos, wheel_angle)
-    control_point_state(q, qd, L, qc, qdc)
-    clamped = control_kernel(t, qc, qdc, alpha, prm, kinds, obstacles, ref_xs, ref_dxs, ref_c, ref_dc, tau,
-                             tau_g1, tau_g2, tau_s, tau_r, alpha_dot, beta, psi_a, f, xi, d_adj, work)
-    realize(real_kind, q, qd, tau, L, veh, limit, yaw_priority, u)
-    motor_envelope(u, wheel_rate, limit, mon[5])
-    pax, pay, _, _ = attraction_point(t, prm[_RSPEED], prm[_RLEN], prm[_RDS], ref_xs, ref_dxs, ref_c, ref_dc)
-    df = reference_distance(t, kinds[1], prm[_SPV], prm[_SPA], prm[_SPF], prm[_SPR])[0]
-    pa = work[20, :2]
+    qadr: np.ndarray  # (N,) free joint qpos address
+    vadr: np.ndarray  # (N,) free joint dof address
+    wdof: np.ndarray  # (N, 2) wheel hinge dofs
+    wqpos: np.ndarray  # (N, 2) wheel hinge qpos addresses
+    act: np.ndarray  # (N, 2) actuators u^L, u^R
+    chassis: np.ndarray  # (N,) chassis body ids
+    com_ahead: float  # the chassis' COM sits this far behind the axle (m)
+    body_ids: np.ndarray  # (N, B) every body of each vehicle, padded
+    body_count: np.ndarray  # (N,)
+    mass0: np.ndarray  # the model's body masses as compiled
+    inertia0: np.ndarray  # ... and inertias
+
+
+class Monitoring(NamedTuple):
+    """Constants of the per-step safety checks and metric integrals."""
+
+    envelope: float  # R_v
+    ebar: float  # ē
+    lambda_a: float  # λ_a of Eq. 72
+    dt: float  # control period
+    no_load_speed: float  # ω_0 of the motors
+    obstacles: np.ndarray  # (N_o, 2) centres
+    obstacle_r: np.ndarray  # (N_o,) radii
+
+
+class LoopState(NamedTuple):
+    """The loop's arrays (N vehicles, N_o obstacles), owned by one run: named views of one flat buffer
+    (``loop_views``), so a compiled call is handed one array.  Flags are stored as 0.0 / 1.0."""
+
+    prev_yaw: np.ndarray  # (N,) for unwrapping
+    q: np.ndarray  # (N, 3) plant state: axle midpoints
+    qd: np.ndarray
+    qc: np.ndarray  # (N, 3) what the controller is handed (the realization's control points)
+    qdc: np.ndarray
+    wheel_rate: np.ndarray  # (N, 2)
+    pose: np.ndarray  # (N, 7) chassis pose
+    tilt: np.ndarray  # (N,) z of the chassis' z axis
+    wheel_angle: np.ndarray  # (N, 2)
+    u: np.ndarray  # (N, 2) wheel torques as applied
+    omega: np.ndarray  # (N, 3) Table 2 disturbance
+    alpha: np.ndarray  # (N,) adaptive estimates
+    alpha_used: np.ndarray  # (N,) the α this step's command used
+    pa: np.ndarray  # (2,) p_a(t)
+    W: np.ndarray  # (3, N) Eq. 72 (atan2 f), Eq. 72 (controller's ψ^a), Eq. 73
+    integrand: np.ndarray  # (3, N) their last integrands
+    first: np.ndarray  # (1,) 1 before the first step (no trapezoid yet)
+    outside: np.ndarray  # (N,) distance of each ring pair outside the bounds (0 inside)
+    left: np.ndarray  # (N,) flag: just left
+    status: np.ndarray  # (5,) see ``monitor``
+    touched: np.ndarray  # (N, N + N_o) flag: contacts already reported
+    buffer: np.ndarray
+
+    @classmethod
+    def zeros(cls, n: int, n_obstacles: int) -> LoopState:
+        buf = np.zeros(loop_size(n, n_obstacles))
+        views = loop_views(buf, n, n_obstacles)
+        views.first[0] = 1.0
+        return views
+
+
+def loop_size(n: int, n_obstacles: int) -> int:
+    """Length of the buffer behind a :class:`LoopState` (``loop_views``' layout)."""
+    return 40 * n + 8 + n * (n + n_obstacles)
+
+
+@njit(cache=True)
+def loop_views(buf, n, n_obstacles):
+    """The :class:`LoopState` as views of ``buf`` (length ``loop_size``), in field order."""
+    prev_yaw, k = take(buf, 0, n)
+    q, k = take(buf, k, 3 * n)
+    qd, k = take(buf, k, 3 * n)
+    qc, k = take(buf, k, 3 * n)
+    qdc, k = take(buf, k, 3 * n)
+    wheel_rate, k = take(buf, k, 2 * n)
+    pose, k = take(buf, k, 7 * n)
+    tilt, k = take(buf, k, n)
+    wheel_angle, k = take(buf, k, 2 * n)
+    u, k = take(buf, k, 2 * n)
+    omega, k = take(buf, k, 3 * n)
+    alpha, k = take(buf, k, n)
+    alpha_used, k = take(buf, k, n)
+    pa, k = take(buf, k, 2)
+    W, k = take(buf, k, 3 * n)
+    integrand, k = take(buf, k, 3 * n)
+    first, k = take(buf, k, 1)
+    outside, k = take(buf, k, n)
+    left, k = take(buf, k, n)
+    status, k = take(buf, k, 5)
+    touched, k = take(buf, k, n * (n + n_obstacles))
+    if k != buf.shape[0]:
+        raise ValueError("loop buffer of the wrong length")
+    return LoopState(prev_yaw, q.reshape((n, 3)), qd.reshape((n, 3)), qc.reshape((n, 3)), qdc.reshape((n, 3)),
+                     wheel_rate.reshape((n, 2)), pose.reshape((n, 7)), tilt, wheel_angle.reshape((n, 2)),
+                     u.reshape((n, 2)), omega.reshape((n, 3)), alpha, alpha_used, pa, W.reshape((3, n)),
+                     integrand.reshape((3, n)), first, outside, left, status, touched.reshape((n, n + n_obstacles)),
+                     buf)
+
+
+@njit(cache=True)
+def observe(qpos, qvel, scene, ls_buffer, n_obstacles):
+    """The plant state stage: q, q̇ of every axle midpoint and the wheel and chassis readings."""
+    ls = loop_views(ls_buffer, scene.qadr.shape[0], n_obstacles)
+    read_planar_state(qpos, qvel, scene.qadr, scene.vadr, scene.wdof, ls.prev_yaw, ls.q, ls.qd, ls.wheel_rate,
+                      ls.pose, ls.tilt, scene.wqpos, ls.wheel_angle)
+
+
+@njit(cache=True)
+def finish_step(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd_buffer, tau, bq, bqd, real, pert, mon,
+                ls_buffer):
+    """Everything after the filter stage: realise the applied ``tau`` as wheel torques from the state the
+    controller side knows (bq, bqd), apply the motors' envelope, check safety on the plant state, accumulate
+    the metric integrals (trapezoid), advance α (explicit Euler) and write the inputs for the next physics
+    steps (actuate).  W, integrand: Eq. 72 with ψ^a = atan2(f), the same against the controller's own ψ^a,
+    and Eq. 73.  ls.status[0] != 0 asks the loop to stop (see ``monitor``), ls.status[4] = pairs that just
+    left the barrier's bounds.  ``cmd_buffer`` and ``ls_buffer`` are the buffers of the Command and the
+    LoopState."""
+    n = bq.shape[0]
+    cmd = command_views(cmd_buffer, n)
+    ls = loop_views(ls_buffer, n, mon.obstacles.shape[0])
+    q, qd, u = ls.q, ls.qd, ls.u
+    realize(real.kind, bq, bqd, tau, real.offset, real.veh, real.limit, real.yaw_priority, u)
+    motor_envelope(u, ls.wheel_rate, real.limit, mon.no_load_speed)
+    pax, pay, _, _ = attraction_point(t, reference_of(law))
+    df = reference_distance(t, spacing_of(law))[0]
+    pa = ls.pa
     pa[0] = pax
     pa[1] = pay
-    rv, ebar, lam, dt = mon[0], mon[1], mon[2], mon[3]
-    status[4] = monitor(q, qd, u, tilt, pa, rv, obstacles, obst_r, df - ebar, df + ebar, outside, left, status,
-                        touched)
+    rv, ebar, lam, dt = mon.envelope, mon.ebar, mon.lambda_a, mon.dt
+    status = ls.status
+    status[4] = monitor(q, qd, u, ls.tilt, pa, rv, mon.obstacles, mon.obstacle_r, df - ebar, df + ebar, ls.outside,
+                        ls.left, status, ls.touched)
+    W, integrand, f, beta, alpha = ls.W, ls.integrand, cmd.f, cmd.beta, ls.alpha
     for i in range(n):
         j = i + 1 if i + 1 < n else 0
         b72 = qd[i, 2] + lam * wrap_angle(q[i, 2] - math.atan2(f[i, 1], f[i, 0]))
         dij = math.hypot(q[i, 0] - q[j, 0], q[i, 1] - q[j, 1])
         cur0, cur1, cur2 = abs(b72), abs(beta[i]), abs(dij - df)
-        if mon[4] == 0.0:
+        if ls.first[0] == 0.0:
             W[0, i] += 0.5 * dt * (integrand[0, i] + cur0)
             W[1, i] += 0.5 * dt * (integrand[1, i] + cur1)
             W[2, i] += 0.5 * dt * (integrand[2, i] + cur2)
         integrand[0, i], integrand[1, i], integrand[2, i] = cur0, cur1, cur2
-        alpha_used[i] = alpha[i]
-        if kinds[0] == 1:
-            alpha[i] += dt * alpha_dot[i]
-    mon[4] = 0.0
-    km, ki = variation_factors(t, unc[0], unc[1], unc[2])
-    disturbance(t, unc[3], dist_amp, dist_cos, omega)
-    apply_inputs(u, ctrl, act, q, omega, xfrc, chassis, com_ahead, body_ids, body_count, mass0, inertia0,
-                 body_mass, body_inertia, km, ki)
+        ls.alpha_used[i] = alpha[i]
+        if gains_of(law).controller == 1:
+            alpha[i] += dt * cmd.alpha_dot[i]
+    ls.first[0] = 0.0
+    km, ki = variation_factors(t, pert)
+    disturbance(t, pert, ls.omega)
+    apply_inputs(u, ctrl, scene.act, q, ls.omega, xfrc, scene.chassis, scene.com_ahead, scene.body_ids,
+                 scene.body_count, scene.mass0, scene.inertia0, body_mass, body_inertia, km, ki)
+
+
+@njit(cache=True)
+def control_step(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law, cwork, cmd_buffer, real, pert,
+                 mon, ls_buffer):
+    """One control period with passthrough sense, communicate and filter stages, fused into one compiled
+    call: observe → the realization's controller view → control → finish_step.  Returns the number of
+    clamped barrier pairs."""
+    n = scene.qadr.shape[0]
+    ls = loop_views(ls_buffer, n, mon.obstacles.shape[0])
+    observe(qpos, qvel, scene, ls_buffer, mon.obstacles.shape[0])
+    control_point_state(ls.q, ls.qd, real.offset, ls.qc, ls.qdc)
+    clamped = control_kernel(t, ls.qc, ls.qdc, ls.alpha, law, cwork, cmd_buffer)
+    finish_step(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd_buffer, command_views(cmd_buffer, n).tau,
+                ls.q, ls.qd, real, pert, mon, ls_buffer)
     return clamped
 
 
@@ -290,20 +416,53 @@ class MuJoCoPlant:
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
         mj = scenario.mujoco
-        self.spec = build_scene(scenario.q0(), [(o.center, o.radius) for o in scenario.obstacles],
-                                timestep=mj.timestep, integrator=mj.integrator, floor_friction=mj.floor_friction,
-                                torque_limit=mj.torque_limit)
+        # [vehicle] is what is simulated: every MuJoCo vehicle is built from it
+        try:
+            self.spec = build_scene(scenario.q0(), [(o.center, o.radius) for o in scenario.obstacles],
+                                    timestep=mj.timestep, integrator=mj.integrator,
+                                    floor_friction=mj.floor_friction, torque_limit=mj.torque_limit,
+                                    vehicle=scenario.vehicle)
+        except ValueError as exc:  # numbers that describe no buildable vehicle
+            raise ScenarioError(f"the MuJoCo vehicle cannot be built: {exc}", field="vehicle") from None
         self.model = compile_scene(self.spec)
         self.index = SceneIndex.from_model(self.model, scenario.n_vehicles)
+        #: the simulated vehicle's exact nonholonomic model, read off the compiled scene
         self.vehicle = NonholonomicVehicle.from_model(self.model, self.index)
-        self.realization = make_realization(scenario, self.vehicle)
+        #: what the controller side believes ([nominal]): the same reading of a vehicle built from it
+        try:
+            self.nominal = self.vehicle if scenario.nominal is None else nominal_vehicle_model(scenario)
+        except ValueError as exc:
+            raise ScenarioError(f"the nominal vehicle cannot be built: {str(exc).replace('vehicle.', 'nominal.')}",
+                                field="nominal") from None
+        self.realization = make_realization(scenario, self.nominal)
 
     def make_controller(self, controller: str | None = None) -> Controller:
         """The paper's controller, built from the scenario as this plant's realization configures it."""
         return Controller(self.realization.controller_scenario(), controller,
                           **self.realization.controller_options())
 
-    def run(self, controller: Controller, *, progress: Progress | None = None) -> RunResult:
+    def make_pipeline(self, controller: str | Controller | None = None, **stages) -> Pipeline:
+        """The scenario's pipeline around ``controller`` (a name or a built controller); ``stages``
+        (``sense``, ``communicate``, ``filter``) replace the scenario's."""
+        ctrl = controller if isinstance(controller, Controller) else self.make_controller(controller)
+        return build_pipeline(self.scenario, ctrl, **stages)
+
+    def scene_addresses(self) -> SceneAddresses:
+        m, idx, n = self.model, self.index, self.scenario.n_vehicles
+        chassis = np.asarray(idx.chassis_body)
+        body_count = np.array([len(b) for b in idx.vehicle_bodies])
+        body_ids = np.zeros((n, body_count.max()), dtype=np.int64)
+        for i, b in enumerate(idx.vehicle_bodies):
+            body_ids[i, :len(b)] = b
+        return SceneAddresses(np.asarray(idx.root_qpos), np.asarray(idx.root_dof), np.asarray(idx.wheel_dof),
+                              np.asarray(idx.wheel_qpos), np.asarray(idx.actuator), chassis,
+                              -float(m.body_ipos[chassis[0], 0]), body_ids, body_count, m.body_mass.copy(),
+                              m.body_inertia.copy())
+
+    def run(self, pipeline: Pipeline | Controller, *, progress: Progress | None = None) -> RunResult:
+        """Simulate ``pipeline`` (or a bare controller, run with the scenario's other stages)."""
+        pipeline = as_pipeline(self, pipeline)
+        controller = pipeline.control
         s, mj = self.scenario, self.scenario.mujoco
         m, idx, n = self.model, self.index, s.n_vehicles
         d = mujoco.MjData(m)
@@ -322,49 +481,54 @@ class MuJoCoPlant:
         d.time = 0.0
         mujoco.mj_forward(m, d)
 
-        qadr, vadr = np.asarray(idx.root_qpos), np.asarray(idx.root_dof)
-        wdof, act = np.asarray(idx.wheel_dof), np.asarray(idx.actuator)
-        chassis = np.asarray(idx.chassis_body)
-        body_count = np.array([len(b) for b in idx.vehicle_bodies])
-        body_ids = np.zeros((n, body_count.max()), dtype=np.int64)
-        for i, b in enumerate(idx.vehicle_bodies):
-            body_ids[i, :len(b)] = b
-        mass0, inertia0 = m.body_mass.copy(), m.body_inertia.copy()
-        com_ahead = -float(m.body_ipos[chassis[0], 0])  # the chassis' COM sits this far behind the axle
-        unc = s.uncertainty
-        dist_amp = np.array(unc.amplitude, dtype=float) if unc.amplitude else np.zeros((n, 3))
-        dist_cos = (np.array([[k == "cos" for k in row] for row in unc.kind], dtype=np.bool_) if unc.kind
-                    else np.zeros((n, 3), dtype=np.bool_))
+        scene = self.scene_addresses()
+        mass0, inertia0 = scene.mass0, scene.inertia0
+        pert = Perturbation.from_scenario(s.uncertainty, n)
         obst_r = s.obstacle_radii()
         rv = s.vehicle.envelope_radius
-        ebar, lam = s.spacing.error_bound, s.control.lambda_a
-
-        q, qd = np.zeros((n, 3)), np.zeros((n, 3))
-        qc, qdc = np.zeros((n, 3)), np.zeros((n, 3))
-        wheel_rate, pose, tilt, wheel_angle = np.zeros((n, 2)), np.zeros((n, 7)), np.zeros(n), np.zeros((n, 2))
-        prev_yaw = s.q0()[:, 2].copy()
-        u, omega = np.zeros((n, 2)), np.zeros((n, 3))
-        alpha, alpha_used = controller.alpha0(), np.zeros(n)
+        ebar = s.spacing.error_bound
+        mon = Monitoring(rv, ebar, s.control.lambda_a, dt, mj.motor_no_load_speed,
+                         np.ascontiguousarray(s.obstacle_centers()), obst_r)
+        ls = LoopState.zeros(n, len(obst_r))
+        ls.prev_yaw[:] = s.q0()[:, 2]
+        ls.alpha[:] = controller.alpha0()
+        q, qd, u, alpha_used, wheel_rate = ls.q, ls.qd, ls.u, ls.alpha_used, ls.wheel_rate
+        pose, wheel_angle, W, status, left, outside = ls.pose, ls.wheel_angle, ls.W, ls.status, ls.left, ls.outside
         cmd = controller.new_command()
-        outside, left, status = np.zeros(n), np.zeros(n, dtype=np.bool_), np.zeros(5)
-        touched = np.zeros((n, n + len(obst_r)), dtype=np.bool_)
         wslip, lat = np.zeros((n, 2)), np.zeros(n)
-        W, integrand = np.zeros((3, n)), np.zeros((3, n))
-        mon = np.array([rv, ebar, lam, dt, 1.0, mj.motor_no_load_speed])
-        unc_p = np.array([unc.mass_variation, unc.inertia_variation, unc.variation_frequency,
-                          unc.disturbance_frequency])
-        ref = controller.reference
-        wheel_qpos = np.asarray(idx.wheel_qpos)
-        args_scene = (qadr, vadr, wdof, wheel_qpos, act, chassis, com_ahead, body_ids, body_count, mass0, inertia0)
-        args_ctrl = (controller.params, controller.kinds, controller.obstacles, ref.xs, ref.dxs, ref.coeffs,
-                     ref.dcoeffs, controller._work)
-        args_real = (real.kind, real.offset, real.veh, real.limit, real.yaw_priority, unc_p,
-                     dist_amp, dist_cos, mon, obst_r, prev_yaw, q, qd, qc, qdc, wheel_rate, pose, tilt, u, omega,
-                     alpha, alpha_used, cmd.tau, cmd.tau_g1, cmd.tau_g2, cmd.tau_s, cmd.tau_r, cmd.alpha_dot,
-                     cmd.beta, cmd.psi_a, cmd.f, cmd.xi, cmd.d_adj, W, integrand, outside, left, status,
-                     touched, wheel_angle)
+        law, cwork, rdata = controller.law, controller.work, real.data
 
-        log = CommandLog(K, n)
+        pipeline.reset(n)
+        fused = pipeline.fusable
+        measured, belief = SwarmState.zeros(n), SwarmState.zeros(n)
+        state = SwarmState(q, qd)
+        tau = np.zeros((n, 3))  # the applied τ (the filter's output) on the staged path
+        sense, communicate, filt = pipeline.sense, pipeline.communicate, pipeline.filter
+
+        nob = len(obst_r)
+        qpos, qvel, ctrl, xfrc = d.qpos, d.qvel, d.ctrl, d.xfrc_applied
+        body_mass, body_inertia = m.body_mass, m.body_inertia
+        # compiled entries resolved once for these arguments (see icvs_mj.control.fastcall)
+        t0 = float(d.time)
+        fused_step = entry_point(control_step, t0, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law,
+                                 cwork, cmd.buffer, rdata, pert, mon, ls.buffer)
+        observe_step = entry_point(observe, qpos, qvel, scene, ls.buffer, nob)
+        finish = entry_point(finish_step, t0, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd.buffer, tau,
+                             belief.q, belief.qd, rdata, pert, mon, ls.buffer)
+
+        def staged_step(t: float) -> int:
+            """The same control period as ``control_step``, every stage through its public method."""
+            observe_step(qpos, qvel, scene, ls.buffer, nob)
+            sense.sense(t, state, measured)
+            communicate.communicate(t, measured, belief)
+            real.controller_state(belief.q, belief.qd, ls.qc, ls.qdc)
+            clamped = controller.compute_into(t, ls.qc, ls.qdc, ls.alpha, cmd)
+            filt.filter(t, belief, cmd, tau)
+            finish(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd.buffer, tau, belief.q, belief.qd, rdata,
+                   pert, mon, ls.buffer)
+            return clamped
+
+        log = CommandLog(K, n, filtered=not filt.passthrough)
         rec = {k: np.zeros((K,) + shp) for k, shp in (
             ("t", ()), ("q", (n, 3)), ("qd", (n, 3)), ("alpha", (n,)), ("u", (n, 2)), ("wheel_slip", (n, 2)),
             ("lateral_slip", (n,)), ("chassis_pose", (n, 7)), ("wheel_angle", (n, 2)), ("W_beta_cum", (n,)),
@@ -376,7 +540,7 @@ class MuJoCoPlant:
 
         def store(t: float) -> None:  # one output sample of the current control step
             nonlocal k_out
-            log.store(k_out, cmd)
+            log.store(k_out, cmd, cmd.tau if fused else tau)
             rec["t"][k_out] = t
             for key, val in (("q", q), ("qd", qd), ("alpha", alpha_used), ("u", u), ("chassis_pose", pose),
                              ("W_beta_cum", W[0]), ("W_beta_ctrl_cum", W[1]), ("W_d_cum", W[2]),
@@ -395,8 +559,11 @@ class MuJoCoPlant:
         try:
             for step in range(n_steps + 1):
                 t = d.time
-                clamped = control_step(t, d.qpos, d.qvel, d.ctrl, d.xfrc_applied, m.body_mass, m.body_inertia,
-                                       *args_scene, *args_ctrl, *args_real)
+                if fused:
+                    clamped = fused_step(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law, cwork,
+                                         cmd.buffer, rdata, pert, mon, ls.buffer)
+                else:
+                    clamped = staged_step(t)
                 code = int(status[0])
                 if status[4]:
                     df = controller.reference_distance(t)[0]
@@ -453,7 +620,7 @@ class MuJoCoPlant:
                           log.truncate(K), u=rec["u"][:K],
                           extra={k: rec[k][:K] for k in ("wheel_slip", "lateral_slip", "chassis_pose", "wheel_angle",
                                                           "W_beta_cum", "W_beta_ctrl_cum", "W_d_cum")})
-        meta = base_meta(s, self.name, controller)
+        meta = base_meta(s, self.name, pipeline)
         meta.update(completed=bool(completed), interrupted=interrupted, realization=real.name, control_period=dt,
                     physics_steps=int(round(d.time / m.opt.timestep)), loop_wall_time_s=wall,
                     t_end=float(rec["t"][K - 1]) if K else 0.0)

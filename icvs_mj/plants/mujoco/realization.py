@@ -7,7 +7,8 @@ named bundle of choices that sits between the controller and the wheels (chosen 
 
 ``paper``
     Exactly the design card: the controller as in the paper on the axle point, u = T⁺τ (Eq. 68), no other
-    change; the motors' torque limit clips each wheel.  Expected to fail; the plant records how.
+    change; the motors' torque limit clips each wheel.  With ideal torque sources it diverges; with the motors'
+    torque-speed envelope ARC completes the paper course and LQR does not (docs/mujoco-vehicle.md).
 
 ``lookahead``
     The controller's planar machinery (APF, ring barrier, μ*, ν) runs on control points c = p + L h a
@@ -38,6 +39,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -76,6 +78,16 @@ def saturate(uL, uR, limit, yaw_priority):
 
 
 PAPER, LOOKAHEAD = 0, 1  # the realization kinds the compiled loop dispatches on
+
+
+class RealizationData(NamedTuple):
+    """A realization as the compiled loop takes it (see :class:`Realization`)."""
+
+    kind: int  # PAPER or LOOKAHEAD
+    offset: float  # L of the control point (0: the axle point)
+    veh: np.ndarray  # ``vehicle_constants``
+    limit: float  # |u| per wheel, N m
+    yaw_priority: bool
 
 
 def vehicle_constants(vehicle: NonholonomicVehicle, nominal_mass: float) -> np.ndarray:
@@ -137,13 +149,22 @@ class Realization:
     def __init__(self, scenario: Scenario, vehicle: NonholonomicVehicle):
         self.scenario = scenario
         self.limit = scenario.mujoco.torque_limit
-        self.veh = vehicle_constants(vehicle, scenario.vehicle.mass)
+        self.veh = vehicle_constants(vehicle, scenario.nominal_vehicle.mass)
 
     def controller_scenario(self) -> Scenario:
         return self.scenario
 
     def controller_options(self) -> dict:
         return {}
+
+    @property
+    def data(self) -> RealizationData:
+        return RealizationData(self.kind, float(self.offset), self.veh, float(self.limit), bool(self.yaw_priority))
+
+    def controller_state(self, q, qd, qc, qdc) -> None:
+        """What the controller is handed for the axle state (q, q̇): the state itself (L = 0) or the
+        look-ahead control points q_c = [p + L h, ψ], q̇_c (``control_point_state``)."""
+        control_point_state(q, qd, self.offset, qc, qdc)
 
     def wheel_torques(self, q, qd, tau, u):
         """Wheel torques u (N, 2) for τ (N, 3) at the axle state (q, q̇): what the MuJoCo loop applies."""
@@ -189,14 +210,14 @@ class LookaheadRealization(Realization):
     def controller_options(self) -> dict:
         return {"heading_lateral_offset": self.offset, "eta_max": self.scenario.mujoco.barrier_clamp}
 
-REALIZATION_CLASSES = {"paper": PaperRealization, "lookahead": LookaheadRealization}
-
-
 def make_realization(scenario: Scenario, vehicle: NonholonomicVehicle):
+    """The realization ``mujoco.realization`` names (``icvs_mj.registry.REALIZATIONS``) for ``vehicle``, the
+    nonholonomic model the controller side believes in."""
+    from icvs_mj.registry import REALIZATIONS
+
     name = scenario.mujoco.realization
     try:
-        cls = REALIZATION_CLASSES[name]
-    except KeyError:
-        raise ScenarioError(f"mujoco.realization: unknown realization {name!r}; choose one of "
-                            f"{sorted(REALIZATION_CLASSES)}", field="mujoco.realization", value=name) from None
+        cls = REALIZATIONS[name]
+    except KeyError as exc:
+        raise ScenarioError(f"mujoco.realization: {exc}", field="mujoco.realization", value=name) from None
     return cls(scenario, vehicle)

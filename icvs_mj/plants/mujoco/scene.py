@@ -14,7 +14,6 @@ size only sets how much of it is drawn.
 
 from __future__ import annotations
 
-import difflib
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -35,13 +34,6 @@ ACTUATORS = ("u_L", "u_R")
 FLOOR = "floor"
 OBSTACLE = "obstacle{}"
 
-INTEGRATORS = {
-    "euler": mujoco.mjtIntegrator.mjINT_EULER,
-    "rk4": mujoco.mjtIntegrator.mjINT_RK4,
-    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
-    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
-}
-
 # qvel offsets, inside one free joint, of the planar coordinates q = [x, y, psi]: the linear part is the
 # world-frame velocity of the body origin, the angular part is in the body frame, so index 5 is the yaw
 # rate while the chassis is level (API-NOTES section 4).
@@ -61,12 +53,10 @@ def vehicle_spec_path() -> Path:
 
 
 def _integrator(name: str) -> mujoco.mjtIntegrator:
-    try:
-        return INTEGRATORS[name.lower()]
-    except KeyError:
-        close = difflib.get_close_matches(name.lower(), INTEGRATORS, n=1)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise ValueError(f"unknown integrator {name!r} (one of {sorted(INTEGRATORS)}){hint}") from None
+    """MuJoCo's integrator for a name of ``icvs_mj.registry.INTEGRATORS`` (ValueError with a did-you-mean)."""
+    from icvs_mj.registry import INTEGRATORS
+
+    return getattr(mujoco.mjtIntegrator, INTEGRATORS[name.lower() if name.lower() in INTEGRATORS else name])
 
 
 def _positive(name: str, value: float) -> float:
@@ -86,6 +76,7 @@ def build_scene(
     torque_limit: float = 20.0,
     obstacle_height: float = 1.0,
     floor_margin: float = 15.0,
+    vehicle=None,
 ) -> mujoco.MjSpec:
     """Compose the scene for vehicles at ``poses`` among circular ``obstacles``.
 
@@ -96,6 +87,8 @@ def build_scene(
     floor_friction: sliding friction mu of the floor, which the wheels inherit (max rule, see module doc).
     torque_limit:   every wheel motor gets ctrlrange = forcerange = [-torque_limit, torque_limit] (N m).
     floor_margin:   the drawn floor extends this far (m) beyond the poses and obstacles.
+    vehicle:        a scenario's ``[vehicle]`` (mass, inertia, com_offset, wheel_radius, half_track): every
+                    vehicle is built from it (``configure_vehicle``); None keeps ``vehicle.xml`` as written.
     Options: the given timestep and integrator, elliptic friction cones.
     """
     poses = np.asarray(poses, dtype=float)
@@ -167,6 +160,8 @@ def build_scene(
     for i, (x, y, psi) in enumerate(poses):
         # Attaching is by reference, so every copy needs its own child spec (API-NOTES section 1).
         child = mujoco.MjSpec.from_file(str(path))
+        if vehicle is not None:
+            configure_vehicle(child, vehicle)
         r = child.geom(WHEEL_GEOMS[0]).size[0]
         frame = wb.add_frame(pos=[x, y, r], quat=[math.cos(psi / 2), 0.0, 0.0, math.sin(psi / 2)])
         frame.attach_body(child.body(CHASSIS), vehicle_prefix(i), "")
@@ -186,6 +181,73 @@ def build_scene(
         act.ctrlrange = [-torque_limit, torque_limit]
         act.forcerange = [-torque_limit, torque_limit]
     return spec
+
+
+CASTER = "caster"
+CASTER_MOUNT = "caster_mount"
+
+
+def configure_vehicle(child: mujoco.MjSpec, vehicle) -> None:
+    """Make the vehicle of ``vehicle.xml`` (``child``, edited in place) the scenario's ``vehicle``.
+
+    The wheels keep their authored mass m_w and width w; their radius r and lateral offset ℓ^w are the
+    scenario's, so their inertia is that of a disc, J_w = m_w r²/2 about the axle and m_w (3r² + w²)/12 about
+    the other two axes.  The chassis takes the rest of the mass, m_c = m - 2 m_w, with its centre of mass at
+    x_c = -ℓ m / m_c, so that the whole vehicle's centre of mass sits ℓ behind the axle midpoint, and the yaw
+    inertia that makes the whole vehicle's inertia about the axle midpoint Ī (wheels locked):
+    I_zz,c = Ī - (ℓ m)²/m_c - 2 (m_w (3r² + w²)/12 + m_w ℓ^w²).  Its roll and pitch inertias scale with
+    I_zz,c (the tray's mass spread keeps its shape).  The caster moves with the change of wheel radius so
+    that it still touches the floor.  With Table 1's numbers this reproduces the file exactly.
+
+    Raises ValueError naming the field when the numbers describe no such vehicle.
+    """
+    chassis = child.body(CHASSIS)
+    wheels = [child.body(name) for name in WHEEL_BODIES]
+    m_w = float(wheels[0].mass)
+    width = 2.0 * float(child.geom("wheel_L_visual").size[1])
+    r0 = float(child.geom(WHEEL_GEOMS[0]).size[0])
+    caster = child.geom(CASTER)
+    m, inertia, ell = float(vehicle.mass), float(vehicle.inertia), float(vehicle.com_offset)
+    r, lw = float(vehicle.wheel_radius), float(vehicle.half_track)
+    m_c = m - 2.0 * m_w
+    if not m_c > 0:
+        raise ValueError(f"vehicle.mass = {m:g} kg must exceed the two wheels' {2 * m_w:g} kg")
+    if not r >= float(caster.size[0]):
+        raise ValueError(f"vehicle.wheel_radius = {r:g} m must be at least the caster's radius "
+                         f"{float(caster.size[0]):g} m (the chassis would sit on the floor)")
+    x_c = -ell * m / m_c
+    j_spin = m_w * r * r / 2
+    j_other = m_w * (3 * r * r + width * width) / 12
+    izz = inertia - (ell * m) ** 2 / m_c - 2 * (j_other + m_w * lw * lw)
+    if not izz > 0:
+        raise ValueError(f"vehicle.inertia = {inertia:g} kg m² is too small for this mass distribution: the "
+                         f"chassis would need a yaw inertia of {izz:g} about its centre of mass (must be > 0)")
+    ixx0, iyy0, izz0 = (float(x) for x in chassis.inertia)
+    k = izz / izz0
+    chassis.mass = m_c
+    chassis.ipos = [x_c, 0.0, 0.0]
+    chassis.inertia = [ixx0 * k, iyy0 * k, izz]
+    for body, sign in zip(wheels, (-1.0, 1.0), strict=True):  # u^L's wheel at y = -ℓ^w
+        body.pos = [0.0, sign * lw, 0.0]
+        body.inertia = [j_other, j_spin, j_other]
+    for name in WHEEL_GEOMS:
+        child.geom(name).size = [r, 0.0, 0.0]
+    for name in ("wheel_L_visual", "wheel_R_visual"):
+        child.geom(name).size = [r, width / 2, 0.0]
+    if r != r0:  # keep the caster (and its mount) on the floor
+        for name in (CASTER, CASTER_MOUNT):
+            g = child.geom(name)
+            g.pos = [g.pos[0], g.pos[1], g.pos[2] + (r0 - r)]
+
+
+def nominal_vehicle_model(scenario):
+    """The nonholonomic model of the vehicle the controller believes in (``[nominal]``), read the same way as
+    the simulated one: off a compiled one-vehicle scene built from it."""
+    from icvs_mj.plants.mujoco.vehicle import NonholonomicVehicle
+
+    spec = build_scene(np.zeros((1, 3)), vehicle=scenario.nominal_vehicle)
+    model = compile_scene(spec)
+    return NonholonomicVehicle.from_model(model, SceneIndex.from_model(model, 1))
 
 
 def compile_scene(spec: mujoco.MjSpec) -> mujoco.MjModel:

@@ -1,0 +1,126 @@
+"""Typed hand-offs between the stages of the loop and the contract of each stage.
+
+A stage is a small object with a ``name``, a ``passthrough`` flag and one method that reads its input and
+writes its output into arrays the plant owns (no allocation per step):
+
+* :class:`Sensing`        ``sense(t, state, out)``: plant state → measured state;
+* :class:`Communication`  ``communicate(t, measured, out)``: measured state → what the controller knows;
+* control                 :meth:`icvs_mj.control.Controller.compute_into` → :class:`~icvs_mj.control.Command`;
+* :class:`Filter`         ``filter(t, state, command, tau)``: the controller's τ → the τ that is realised;
+* realize and actuate     per plant (see ``icvs_mj.plants``).
+
+``passthrough = True`` promises that the output equals the input.  A plant may then run its fused compiled
+step, which skips the stage; the staged path calls every stage and gives the same numbers for passthrough
+stages (tests/test_pipeline.py checks both plants bit for bit).  ``reset(n)`` is called before every run,
+so a stage with memory (a sample-and-hold, a delay line) starts afresh.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, NamedTuple, Protocol, runtime_checkable
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from icvs_mj.control.controller import Command, Controller
+    from icvs_mj.scenario import Scenario
+
+
+class SwarmState(NamedTuple):
+    """Planar state of the swarm: q = [x, y, ψ] (N, 3) of each reference point (the axle midpoint) and its
+    rates q̇ (N, 3), world frame, ψ unwrapped."""
+
+    q: np.ndarray
+    qd: np.ndarray
+
+    @classmethod
+    def zeros(cls, n: int) -> SwarmState:
+        return cls(np.zeros((n, 3)), np.zeros((n, 3)))
+
+
+@runtime_checkable
+class Sensing(Protocol):
+    name: str
+    passthrough: bool
+
+    def reset(self, n: int) -> None: ...
+
+    def sense(self, t: float, state: SwarmState, out: SwarmState) -> None: ...
+
+
+@runtime_checkable
+class Communication(Protocol):
+    name: str
+    passthrough: bool
+
+    def reset(self, n: int) -> None: ...
+
+    def communicate(self, t: float, measured: SwarmState, out: SwarmState) -> None: ...
+
+
+@runtime_checkable
+class Filter(Protocol):
+    name: str
+    passthrough: bool
+
+    def reset(self, n: int) -> None: ...
+
+    def filter(self, t: float, state: SwarmState, command: Command, tau: np.ndarray) -> None: ...
+
+
+class Stage:
+    """Base of the built-in stages: a name and nothing to reset."""
+
+    name = ""
+    passthrough = False
+
+    def __init__(self, scenario: Scenario | None = None):
+        self.scenario = scenario
+
+    def reset(self, n: int) -> None:
+        pass
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(name={self.name!r})"
+
+
+@dataclass
+class Pipeline:
+    """The stages one run goes through; ``control`` is the controller as the plant's realization built it."""
+
+    sense: Sensing
+    communicate: Communication
+    control: Controller
+    filter: Filter
+
+    @property
+    def fusable(self) -> bool:
+        """Every stage around the controller passes its input on: the plant may run its fused step."""
+        return bool(self.sense.passthrough and self.communicate.passthrough and self.filter.passthrough)
+
+    def reset(self, n: int) -> None:
+        for stage in (self.sense, self.communicate, self.filter):
+            stage.reset(n)
+
+    def describe(self) -> dict[str, str]:
+        """Stage names, for the result's metadata."""
+        return {"sense": self.sense.name, "communicate": self.communicate.name, "control": self.control.name,
+                "filter": self.filter.name}
+
+
+def build_pipeline(scenario: Scenario, control: Controller, *, sense: Sensing | None = None,
+                   communicate: Communication | None = None, filter: Filter | None = None) -> Pipeline:
+    """The pipeline of ``scenario`` around ``control``: each stage given here, else the one the scenario's
+    ``[sensing]``, ``[communication]`` and ``[filter]`` sections name (see ``icvs_mj.registry``)."""
+    from icvs_mj.registry import COMMUNICATION, FILTERS, SENSING
+
+    stages = {"sense": sense or SENSING[scenario.sensing.model](scenario),
+              "communicate": communicate or COMMUNICATION[scenario.communication.model](scenario),
+              "filter": filter or FILTERS[scenario.filter.kind](scenario)}
+    for attr, proto, method in (("sense", Sensing, "sense"), ("communicate", Communication, "communicate"),
+                                ("filter", Filter, "filter")):
+        if not isinstance(stages[attr], proto):
+            raise TypeError(f"{attr} stage {stages[attr]!r} does not implement {proto.__name__} "
+                            f"(name, passthrough, reset(n), {method}(...))")
+    return Pipeline(stages["sense"], stages["communicate"], control, stages["filter"])

@@ -1,0 +1,171 @@
+"""Registries: the one place where every selectable name lives.
+
+A :class:`Registry` maps the names a scenario may use (``control.controller = "arc"``) to what they select:
+a code the compiled kernels dispatch on, a pair of model constants, or the import path of a class that is
+loaded only when first used (so the scenario loader never imports MuJoCo or scipy).  The scenario schema
+takes its allowed values from here (``Annotated[str, CONTROLLERS]``, see ``icvs_mj.scenario``), so a name
+added with :meth:`Registry.register` is accepted by the loader, the CLI and the plants at once.  An unknown
+name fails with a did-you-mean.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+from collections.abc import Iterator, Mapping
+from typing import Any
+
+from icvs_mj.errors import ICVSError
+
+
+class UnknownNameError(ICVSError, KeyError, ValueError):
+    """A name that no registry entry carries (a KeyError, as a mapping's, and a ValueError, for callers that
+    catch that)."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+def did_you_mean(word: Any, candidates, prefix: str = "") -> str:
+    """`` (did you mean 'x'?)`` when ``word`` is close to a candidate, else ``""``."""
+    if not isinstance(word, str):
+        return ""
+    candidates = list(candidates)
+    close = difflib.get_close_matches(word, candidates, n=3, cutoff=0.6)
+    if not close:  # get_close_matches misses simple case slips ("kp" for "Kp")
+        close = [c for c in candidates if c.lower() == word.lower()]
+    if not close:
+        return ""
+    return " (did you mean " + " or ".join(f"'{prefix}{c}'" for c in close) + "?)"
+
+
+class Registry(Mapping):
+    """Names of one kind (``kind``: "controller", "realization", ...) and what each selects.
+
+    ``entries`` values are either the payload itself or, for lazily imported objects, a ``"module:attr"``
+    string with ``lazy=True``.  ``docs`` gives each name a one-line meaning (for templates and errors).
+    """
+
+    def __init__(self, kind: str, entries: dict[str, Any], *, docs: dict[str, str] | None = None,
+                 lazy: bool = False):
+        self.kind = kind
+        self._entries = dict(entries)
+        self._docs = dict(docs or {})
+        self._lazy = lazy
+        self._loaded: dict[str, Any] = {}
+
+    # Mapping interface: iteration yields the names, lookup the payload (imported on first use if lazy)
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._entries)
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._entries
+
+    def __getitem__(self, name: str) -> Any:
+        if name not in self._entries:
+            raise UnknownNameError(self.unknown(name))
+        value = self._entries[name]
+        if self._lazy and isinstance(value, str):
+            if name not in self._loaded:
+                module, _, attr = value.partition(":")
+                self._loaded[name] = getattr(importlib.import_module(module), attr)
+            return self._loaded[name]
+        return value
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(self._entries)
+
+    def doc(self, name: str) -> str:
+        return self._docs.get(name, "")
+
+    def unknown(self, name: Any) -> str:
+        """The message for a name this registry does not hold."""
+        return (f"unknown {self.kind} {name!r}{did_you_mean(name, self._entries)}; choose one of "
+                f"{', '.join(self._entries)}")
+
+    def register(self, name: str, value: Any, doc: str = "") -> Any:
+        """Add (or replace) ``name``; returns ``value`` so it can decorate a class or function."""
+        if not isinstance(name, str) or not name.strip():
+            raise ValueError(f"a {self.kind} name must be a non-empty string, got {name!r}")
+        self._entries[name] = value
+        self._loaded.pop(name, None)
+        if doc:
+            self._docs[name] = doc
+        return value
+
+    def unregister(self, name: str) -> None:
+        self._entries.pop(name, None)
+        self._loaded.pop(name, None)
+        self._docs.pop(name, None)
+
+    def __repr__(self) -> str:
+        return f"Registry({self.kind!r}, {list(self._entries)})"
+
+    # a registry is one object, compared and hashed by identity (it is metadata of scenario field types)
+    __eq__ = object.__eq__
+    __hash__ = object.__hash__
+
+
+#: ``control.controller``: the code the compiled controller dispatches on (Eqs. 22, 43, 70)
+CONTROLLERS = Registry("controller", {"arc": 1, "lqr": 2, "nominal": 0}, docs={
+    "arc": "τ = τ_g + τ_s + τ_r, the adaptive robust controller (Eqs. 22, 34, 40-43)",
+    "lqr": "τ = τ_g + τ_s + τ_L, the paper's LQR comparison (Eq. 70)",
+    "nominal": "τ = τ_g only (the paper's time-varying spacing runs)"})
+
+#: ``spacing.profile``: d_f(t) (Eqs. 71, 74, 75), the code ``control.spacing.reference_distance`` takes
+SPACING_PROFILES = Registry("spacing profile", {"constant": 0, "cosine": 1, "exponential": 2}, docs={
+    "constant": "d_f = value (Eq. 71)", "cosine": "d_f = value + amplitude cos(frequency t) (Eq. 74)",
+    "exponential": "d_f = value + amplitude exp(-rate t) (Eq. 75)"})
+
+#: ``model.variant``: (sign of M23 = M32 relative to +mℓ cos ψ, whether ℓ and C q̇ enter at all)
+MODEL_VARIANTS = Registry("model variant", {"paper": (1.0, 1.0), "rigid": (-1.0, 1.0), "point": (1.0, 0.0)},
+                          docs={"paper": "Eq. 65 as printed (M23 = +mℓ cos ψ)",
+                                "rigid": "the rigid-body correction M23 = M32 = -mℓ cos ψ",
+                                "point": "M = diag(m, m, I), C q̇ = 0 (not the paper's)"})
+
+#: ``simulation.solver``: the analytic plant's stiff scipy integrator
+SOLVERS = Registry("solver", {"BDF": "scipy.integrate:BDF", "Radau": "scipy.integrate:Radau",
+                              "LSODA": "scipy.integrate:LSODA"}, lazy=True,
+                   docs={"BDF": "variable-order BDF, the closest to the paper's ode15s", "Radau": "implicit Runge-Kutta",
+                         "LSODA": "Adams/BDF switching"})
+
+#: ``mujoco.integrator``: the name of MuJoCo's ``mjtIntegrator`` member
+INTEGRATORS = Registry("integrator", {"implicitfast": "mjINT_IMPLICITFAST", "euler": "mjINT_EULER",
+                                      "rk4": "mjINT_RK4", "implicit": "mjINT_IMPLICIT"})
+
+#: ``mujoco.realization``: how τ becomes wheel torques on MuJoCo (``icvs_mj.plants.mujoco.realization``)
+REALIZATIONS = Registry("realization", {
+    "paper": "icvs_mj.plants.mujoco.realization:PaperRealization",
+    "lookahead": "icvs_mj.plants.mujoco.realization:LookaheadRealization"}, lazy=True, docs={
+    "paper": "u = T⁺τ (Eq. 68) on the paper's controller",
+    "lookahead": "the controller on look-ahead control points, realised with the exact nonholonomic model"})
+
+#: ``mujoco.saturation``: how a wheel-torque demand beyond the motor limit is cut
+SATURATIONS = Registry("saturation", {"yaw_priority": True, "clip": False}, docs={
+    "yaw_priority": "keep the yaw (differential) part, give the forward part what is left",
+    "clip": "clip each wheel on its own"})
+
+#: ``uncertainty.kind``: the shape of a Table 2 disturbance component (True: cos)
+DISTURBANCE_KINDS = Registry("disturbance kind", {"sin": False, "cos": True})
+
+#: plants by name (``--plant``)
+PLANTS = Registry("plant", {"analytic": "icvs_mj.plants.analytic:AnalyticPlant",
+                            "mujoco": "icvs_mj.plants.mujoco.plant:MuJoCoPlant"}, lazy=True, docs={
+    "analytic": "the paper's reduced model (Eqs. 23, 65-69) integrated by a stiff scipy solver",
+    "mujoco": "contact-driven differential-drive vehicles in MuJoCo"})
+
+#: the stages of the loop (``icvs_mj.pipeline``): each kind of stage by name
+SENSING = Registry("sensing model", {"ideal": "icvs_mj.pipeline.sense:IdealSensing"}, lazy=True,
+                   docs={"ideal": "the controller sees the plant state exactly"})
+COMMUNICATION = Registry("communication model", {"ideal": "icvs_mj.pipeline.communicate:IdealCommunication"},
+                         lazy=True, docs={"ideal": "every vehicle knows every other's state at once"})
+FILTERS = Registry("filter", {"none": "icvs_mj.pipeline.filter:PassThrough"}, lazy=True,
+                   docs={"none": "τ passes unchanged"})
+
+__all__ = ["Registry", "UnknownNameError", "did_you_mean", "CONTROLLERS", "SPACING_PROFILES", "MODEL_VARIANTS",
+           "SOLVERS", "INTEGRATORS", "REALIZATIONS", "SATURATIONS", "DISTURBANCE_KINDS", "PLANTS", "SENSING",
+           "COMMUNICATION", "FILTERS"]
