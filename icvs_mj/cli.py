@@ -21,6 +21,9 @@ def _add_run(sub):
     p.add_argument("--force", action="store_true", help="overwrite an output folder that holds results")
     p.add_argument("--no-recording", action="store_true", help="do not write run.rrd")
     p.add_argument("--no-figures", action="store_true", help="do not write PNG figures")
+    p.add_argument("--strict", action="store_true",
+                   help="exit 1 when a check fails (the scenario's [checks], else the paper's criteria) or a run "
+                        "stops before its horizon")
     p.set_defaults(func=cmd_run)
 
 
@@ -38,20 +41,97 @@ def cmd_run(args) -> int:
                                        figures=not args.no_figures, recording=not args.no_recording), out)
         print(summary_table(o.metrics))
         print(f"outputs in {out}")
-        return 0
+        return _strict_code(args, [o])
     prepare_output(out, args.force)
-    results = []
+    results, outputs = [], []
     for c in controllers:
         o = _interruptible(lambda c=c: run(scenario, args.plant, c, out / c, figures=not args.no_figures,
                                            recording=not args.no_recording), out / c)
         print(summary_table(o.metrics))
         print()
         results.append(o.result)
+        outputs.append(o)
     if not args.no_figures:
         from icvs_mj.figures import run_figures
 
         run_figures(out, scenario, results)
     print(f"outputs in {out} ({', '.join(controllers)} in subfolders; overlay figures at the top)")
+    return _strict_code(args, outputs)
+
+
+def _strict_code(args, outputs) -> int:
+    """``run --strict``: 1 when any run failed a check (an incomplete run fails ``completed``), else 0."""
+    if not args.strict:
+        return 0
+    failed = [(o, c) for o in outputs for c in o.metrics["checks"] if c["verdict"] not in ("held", "n/a")]
+    for o, c in failed:
+        print(f"icvs-mj: --strict: {o.metrics['controller']}: {c['check']} {c['verdict']} (value {c['value']}, "
+              f"limit {c['limit']})", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def _add_check(sub):
+    p = sub.add_parser("check", help="run the [checks] of scenarios on every plant and controller; exit 0 when all "
+                                     "hold, 1 when one fails, 2 on bad input")
+    p.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario TOML files (or bundled names)")
+    p.add_argument("--plant", default=None,
+                   help="comma list narrowing [checks].plants (default: [checks].plants, else analytic,mujoco)")
+    p.add_argument("--controller", default=None,
+                   help="comma list replacing [checks].controllers (default: those, else control.controller)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
+                   help="override a field of every scenario, e.g. --set simulation.horizon=10 (repeatable)")
+    p.add_argument("--junit-xml", default=None, metavar="FILE", help="also write the verdicts as JUnit XML")
+    p.add_argument("--out", default=None, help="also write every run's outputs into this folder (default: none)")
+    p.add_argument("--force", action="store_true", help="overwrite an --out folder or --junit-xml file")
+    p.add_argument("--no-recording", action="store_true", help="with --out: do not write run.rrd")
+    p.add_argument("--no-figures", action="store_true", help="with --out: do not write PNG figures")
+    p.set_defaults(func=cmd_check)
+
+
+def _names(text: str | None) -> list[str] | None:
+    return [x.strip() for x in text.split(",") if x.strip()] if text else None
+
+
+def cmd_check(args) -> int:
+    from icvs_mj.checks import format_table, junit_xml, run_checks
+    from icvs_mj.errors import OutputExistsError
+
+    junit = Path(args.junit_xml) if args.junit_xml else None
+    if junit is not None and (junit.is_dir() or (junit.exists() and not args.force)):
+        raise OutputExistsError(f"{junit} exists; pass --force to overwrite it" if not junit.is_dir()
+                                else f"{junit} is a folder; give the XML file to write")
+    runs = run_checks(args.scenarios, plants=_names(args.plant), controllers=_names(args.controller),
+                      overrides=args.overrides, out=Path(args.out) if args.out else None, force=args.force,
+                      figures=bool(args.out) and not args.no_figures,
+                      recording=bool(args.out) and not args.no_recording,
+                      progress=lambda msg: print(f"check: {msg}", file=sys.stderr, flush=True))
+    if not runs:
+        from icvs_mj.errors import ICVSError
+
+        raise ICVSError(f"--plant {args.plant} leaves no plant of the scenarios' [checks].plants to run")
+    print(format_table(runs))
+    if junit is not None:
+        from icvs_mj.result import atomic_write_text
+
+        junit.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(junit, junit_xml(runs))
+        print(f"wrote {junit}")
+    return 0 if all(r.passed for r in runs) else 1
+
+
+def _add_scenario(sub):
+    p = sub.add_parser("scenario", help="print a scenario template with every key, or the JSON Schema of scenarios")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--template", action="store_true",
+                   help="every section and key with its default and a one-line meaning, as TOML")
+    g.add_argument("--schema", action="store_true", help="the JSON Schema of a scenario file (for editors)")
+    p.set_defaults(func=cmd_scenario)
+
+
+def cmd_scenario(args) -> int:
+    from icvs_mj.schema import json_schema_text, template
+
+    print(template() if args.template else json_schema_text(), end="")
     return 0
 
 
@@ -102,7 +182,8 @@ def _add_scan(sub):
     p.add_argument("--dask", default=None, metavar="ADDRESS",
                    help="run on a dask.distributed scheduler, e.g. tcp://10.0.0.5:8786 (pip install icvs-mj[dask])")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--no-figure", action="store_true", help="do not write scan.png")
+    p.add_argument("--no-figures", action="store_true", help="do not write scan.png")
+    p.add_argument("--no-figure", dest="no_figures", action="store_true", help=argparse.SUPPRESS)  # old name
     p.add_argument("--force", action="store_true",
                    help="overwrite the scan.json/csv/png of an earlier scan in --out (its run cache is kept)")
     p.set_defaults(func=cmd_scan)
@@ -124,7 +205,7 @@ def cmd_scan(args) -> int:
         res = scan(args.scenario, args.params, plant=args.plant, controller=args.controller,
                    base_overrides=args.overrides, out=out, metric=args.metric, executor=executor,
                    workers=args.workers, cache_dir=args.cache, progress=not args.no_progress,
-                   retry_failed=args.retry_failed, figure=not args.no_figure)
+                   retry_failed=args.retry_failed, figure=not args.no_figures)
     finally:
         if executor is not None:
             executor.shutdown(wait=False, cancel_futures=True)
@@ -228,7 +309,9 @@ def _add_compare(sub):
     p.add_argument("--controller", default=None, help="arc, lqr or nominal (default: the scenario's)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
     p.add_argument("--out", default=None, help="output folder (default runs/compare-<scenario>)")
-    p.add_argument("--force", action="store_true")
+    p.add_argument("--force", action="store_true", help="overwrite an output folder that holds results")
+    p.add_argument("--no-recording", action="store_true", help="do not write the runs' run.rrd")
+    p.add_argument("--no-figures", action="store_true", help="do not write PNG figures")
     p.set_defaults(func=cmd_compare)
 
 
@@ -240,16 +323,22 @@ def cmd_compare(args) -> int:
     scenario = load_scenario(args.scenario, args.overrides)
     check_names("mujoco", args.controller)
     out = Path(args.out) if args.out else Path("runs") / f"compare-{scenario.name}"
-    summary = compare(scenario, args.controller, out, force=args.force)
+    summary = compare(scenario, args.controller, out, force=args.force, figures=not args.no_figures,
+                      recording=not args.no_recording)
     print(format_summary(summary))
     print(f"outputs in {out}")
-    return 0
+    return 0 if all(p["passed"] for p in summary["plants"].values()) else 1
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from icvs_mj import __version__
+
     parser = argparse.ArgumentParser(prog="icvs-mj", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"icvs-mj {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_run(sub)
+    _add_check(sub)
+    _add_scenario(sub)
     _add_scan(sub)
     _add_scene(sub)
     _add_paper(sub)

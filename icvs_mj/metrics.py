@@ -1,6 +1,20 @@
 """Metrics of a run (Eqs. 72-73 and the safety figures), computed from a :class:`RunResult` only.
 
 Every number written here is finite: a quantity that cannot be computed (e.g. no obstacles) is ``None``.
+Every key of ``metrics.json`` is documented, with its unit and criterion, in ``docs/metrics.md``.
+
+Two kinds of distance figure sit side by side and are named apart:
+
+- **surface clearances** (``*_clearance*``): the gap between the envelope discs, what "clearance" means to
+  a person: vehicle-obstacle centre distance - R_o - R_v (each obstacle with its own radius), vehicle-pair
+  centre distance - 2 R_v (all pairs, not only the ring).  Zero is contact of the envelopes (Eq. 4).
+- **centre distances** (``min_obstacle_distance``, ``min_pair_distance``, ``adjacent_distance_*``) and the
+  **paper's criteria** (``paper_criteria``): the obstacle safety distance d̲_o is measured from the obstacle
+  centre, the ring distances must stay inside (d̲, d̄).
+
+A criterion's verdict is ``"held"`` only for a run that reached its horizon; a run stopped earlier either
+``"violated"`` it before it stopped or has it ``"not reached"``.  Values are taken on the result's sample
+grid (``output_dt``), so a minimum between two samples is not seen.
 """
 
 from __future__ import annotations
@@ -74,6 +88,96 @@ def time_outside(t: np.ndarray, outside: np.ndarray) -> float:
     return float(np.sum(np.diff(t) * outside[:-1]))
 
 
+HELD, VIOLATED, NOT_REACHED, NOT_APPLICABLE = "held", "violated", "not reached", "n/a"
+
+
+def verdict(ok: bool, completed: bool) -> str:
+    """``violated`` when the criterion failed at some sample; otherwise ``held`` only if the run reached its
+    horizon, else ``not reached`` (nothing is promised about the time the run did not cover)."""
+    if not ok:
+        return VIOLATED
+    return HELD if completed else NOT_REACHED
+
+
+def _argmin(t: np.ndarray, values: np.ndarray) -> tuple[float, float, tuple[int, ...]] | None:
+    """(smallest finite value, its time, its index after the time axis) of ``values`` (K, ...); None if empty."""
+    v = np.where(np.isfinite(values), values, np.inf)
+    if v.size == 0 or not np.isfinite(v).any():
+        return None
+    flat = int(np.argmin(v))
+    idx = np.unravel_index(flat, v.shape)
+    return float(v[idx]), float(t[idx[0]]), tuple(int(i) for i in idx[1:])
+
+
+def obstacle_clearances(d_obs: np.ndarray, radii: np.ndarray, envelope_radius: float) -> np.ndarray:
+    """Surface clearance of every vehicle envelope to every obstacle, (K, N, N_o): |p_i - c_o| - R_o - R_v."""
+    return d_obs - np.asarray(radii, dtype=float)[None, None, :] - envelope_radius
+
+
+def pair_clearances(q: np.ndarray, envelope_radius: float) -> np.ndarray:
+    """Surface clearance of every vehicle pair (i < j, ``np.triu_indices`` order), (K, N(N-1)/2):
+    |p_i - p_j| - 2 R_v."""
+    return pair_distances(q) - 2.0 * envelope_radius
+
+
+def safety_metrics(result: RunResult, scenario: Scenario) -> dict[str, Any]:
+    """Surface clearances (with where and when), the paper's criteria with their verdicts, and ``safety``:
+    the four verdicts in one table.  See the module docstring and docs/metrics.md."""
+    a = result.arrays
+    t, q, d_obs, d_adj = a["t"], a["q"], a["d_obs"], a["d_adj"]
+    completed = bool(result.meta.get("completed", False))
+    rv, apf = scenario.vehicle.envelope_radius, scenario.apf
+    radii = scenario.obstacle_radii()
+    n = q.shape[1]
+    iu, ju = np.triu_indices(n, 1)
+
+    oc = obstacle_clearances(d_obs, radii, rv)
+    per_obstacle = []
+    for k in range(d_obs.shape[-1]):
+        hit = _argmin(t, oc[:, :, k])
+        centre = _argmin(t, d_obs[:, :, k])
+        per_obstacle.append({"obstacle": k, "radius": float(radii[k]),
+                             "min_clearance": hit and hit[0], "time": hit and hit[1], "vehicle": hit and hit[2][0],
+                             "min_centre_distance": centre and centre[0], "centre_distance_time": centre and centre[1],
+                             "safety_distance": apf.do_min})
+    o_min = _argmin(t, oc)
+    p_min = _argmin(t, pair_clearances(q, rv))
+    m: dict[str, Any] = {
+        "min_obstacle_clearance": o_min and o_min[0],
+        "min_obstacle_clearance_time": o_min and o_min[1],
+        "min_obstacle_clearance_at": None if o_min is None else {"vehicle": o_min[2][0], "obstacle": o_min[2][1]},
+        "obstacle_clearance_per_obstacle": per_obstacle,
+        "min_pair_clearance": p_min and p_min[0],
+        "min_pair_clearance_time": p_min and p_min[1],
+        "min_pair_clearance_pair": None if p_min is None else [int(iu[p_min[2][0]]), int(ju[p_min[2][0]])],
+    }
+    # the paper's criteria: d̲_o from the obstacle centre (Eqs. 4, 7), ring distances inside (d̲, d̄) (Eq. 13)
+    c_min = _argmin(t, d_obs)
+    obstacle_ok = c_min is None or c_min[0] > apf.do_min
+    lo = _argmin(t, d_adj)
+    hi = _argmin(t, -d_adj)
+    adjacent_ok = lo is None or (lo[0] > apf.d_min and -hi[0] < apf.d_max)
+    m["paper_criteria"] = {
+        "obstacle_safety_distance": {
+            "criterion": "every vehicle-obstacle centre distance > apf.do_min (d̲_o)",
+            "limit": apf.do_min, "min": c_min and c_min[0], "time": c_min and c_min[1],
+            "vehicle": c_min and c_min[2][0], "obstacle": c_min and c_min[2][1],
+            "verdict": verdict(obstacle_ok, completed)},
+        "adjacent_bounds": {
+            "criterion": "every ring distance d_k inside (apf.d_min, apf.d_max) = (d̲, d̄)",
+            "limits": [apf.d_min, apf.d_max], "min": lo and lo[0], "min_time": lo and lo[1],
+            "min_pair": lo and lo[2][0], "max": hi and -hi[0], "max_time": hi and hi[1],
+            "max_pair": hi and hi[2][0], "verdict": verdict(adjacent_ok, completed)},
+    }
+    m["safety"] = {
+        "obstacle_clearance": verdict(o_min is None or o_min[0] > 0.0, completed),
+        "pair_clearance": verdict(p_min is None or p_min[0] > 0.0, completed),
+        "obstacle_safety_distance": m["paper_criteria"]["obstacle_safety_distance"]["verdict"],
+        "adjacent_bounds": m["paper_criteria"]["adjacent_bounds"]["verdict"],
+    }
+    return m
+
+
 def compute_metrics(result: RunResult, scenario: Scenario) -> dict[str, Any]:
     """The metrics.json content for one run."""
     a = result.arrays
@@ -118,11 +222,7 @@ def compute_metrics(result: RunResult, scenario: Scenario) -> dict[str, Any]:
                                  and np.linalg.norm(centroid_end - end) < COURSE_END_RADIUS
                                  and not any(e.kind == "collision" for e in result.events)),
         "max_wheel_torque": _max(np.abs(a["u"])),
-        "safety": {
-            "obstacle_clearance_held": bool(min_obstacle is None or min_obstacle > apf.do_min),
-            "pair_clearance_held": bool(min_pair is None or min_pair > apf.d_min),
-            "adjacent_bounds_held": bool(not outside_apf.any()),
-        },
+        **safety_metrics(result, scenario),
         "events": [e.to_dict() for e in result.events],
         "wall_time_s": _f(result.meta.get("wall_time_s", float("nan"))),
     }
@@ -140,4 +240,8 @@ def compute_metrics(result: RunResult, scenario: Scenario) -> dict[str, Any]:
         m["time_wheel_slip_over_10pct_s"] = time_outside(t, np.any(slip > 0.1, axis=(1, 2)))
         m["max_lateral_slip_speed"] = _max(np.abs(a["lateral_slip"]))
         m["barrier_events"] = [e.to_dict() for e in result.events if e.kind == "barrier"]
+    from icvs_mj.checks import evaluate_checks
+
+    m["checks"] = [c.to_dict() for c in evaluate_checks(m, scenario)]
+    m["checks_passed"] = all(c["verdict"] in (HELD, NOT_APPLICABLE) for c in m["checks"])
     return m

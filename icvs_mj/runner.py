@@ -1,7 +1,8 @@
 """Run a scenario on a plant and write its outputs: the importable functions behind ``icvs-mj run``.
 
 An output folder holds ``result.npz``/``result.json`` (the arrays and events), ``metrics.json``,
-``scenario.json`` (the scenario exactly as run), ``run.rrd`` (Rerun recording) and PNG figures.  A folder
+``scenario.toml`` (the scenario exactly as run: ``icvs-mj run`` accepts it and reproduces the run bit for
+bit), ``run.rrd`` (Rerun recording) and PNG figures.  A folder
 that already holds results is never overwritten unless ``force`` is given; every file is written
 atomically (temporary name, then rename).
 """
@@ -22,7 +23,9 @@ from icvs_mj.plants import PLANTS, get_plant
 from icvs_mj.result import RunResult, atomic_write_text, json_safe
 from icvs_mj.scenario import Scenario
 
-MARKER_FILES = ("metrics.json", "result.npz", "result.json", "run.rrd")
+MARKER_FILES = ("metrics.json", "result.npz", "result.json", "run.rrd", "scenario.toml")
+SCENARIO_HEADER = ("# The scenario exactly as this run used it, every field spelled out: `icvs-mj run scenario.toml`\n"
+                   "# (with the same --plant and --controller) reproduces the run bit for bit.\n")
 
 
 def versions() -> dict[str, str]:
@@ -81,9 +84,18 @@ def prepare_output(folder: str | Path, force: bool) -> Path:
 
 @dataclass
 class RunOutput:
+    """What :func:`run` returns: the result (arrays, events), its metrics (``docs/metrics.md``) and the folder
+    the files went to (None without ``out``)."""
+
     result: RunResult
     metrics: dict[str, Any]
     folder: Path | None
+    scenario: Scenario | None = None
+
+    @property
+    def passed(self) -> bool:
+        """Every check of the scenario (its ``[checks]``, else the paper's criteria) held."""
+        return bool(self.metrics.get("checks_passed"))
 
 
 def simulate(scenario: Scenario, plant: str = "analytic", controller: str | None = None) -> RunResult:
@@ -110,18 +122,18 @@ def run(scenario: Scenario, plant: str = "analytic", controller: str | None = No
     if result.meta.get("interrupted"):
         # the partial result is on disk, marked incomplete; now let the interruption go on
         raise KeyboardInterrupt
-    return RunOutput(result, metrics, folder)
+    return RunOutput(result, metrics, folder, scenario)
 
 
 def write_outputs(folder: Path, scenario: Scenario, result: RunResult, metrics: dict[str, Any], *,
                   figures: bool, recording: bool) -> None:
-    """The result, scenario.json and metrics.json first, then run.rrd and the figures.  Until those are
+    """The result, scenario.toml and metrics.json first, then run.rrd and the figures.  Until those are
     written metrics.json lists them in ``outputs_pending``, so a Ctrl-C (or a crash) while they are
     written leaves the numbers and says what is missing; the final metrics.json has no such key."""
-    from icvs_mj.scenario import scenario_to_dict
+    from icvs_mj.scenario import scenario_to_toml
 
     result.save(folder)
-    write_json(folder / "scenario.json", scenario_to_dict(scenario))
+    atomic_write_text(folder / "scenario.toml", SCENARIO_HEADER + scenario_to_toml(scenario))
     figures = figures and bool(result.arrays["t"].size)  # a run stopped before its first sample: nothing to plot
     pending = [name for name, wanted in (("run.rrd", recording), ("figures", figures)) if wanted]
     write_json(folder / "metrics.json", {**metrics, "outputs_pending": pending} if pending else metrics)
@@ -158,6 +170,8 @@ def summary_table(metrics: dict[str, Any]) -> str:
         return str(v)
 
     s = metrics.get("safety", {})
+    at = metrics.get("min_obstacle_clearance_at") or {}
+    pair = metrics.get("min_pair_clearance_pair")
     rows = [
         ("scenario / plant / controller", f"{metrics['scenario']} / {metrics['plant']} / {metrics['controller']}"),
         ("completed", f"{metrics['completed']} (t_end = {fmt(metrics['t_end'])} s); course completed: "
@@ -165,13 +179,19 @@ def summary_table(metrics: dict[str, Any]) -> str:
         ("W_beta per vehicle [rad]", fmt(metrics["W_beta"])),
         ("W_beta mean [rad]", fmt(metrics["W_beta_mean"])),
         ("W_d [m]", fmt(metrics["W_d"])),
+        ("min obstacle clearance [m] (surface)",
+         f"{fmt(metrics['min_obstacle_clearance'])}" + (f" at t = {fmt(metrics['min_obstacle_clearance_time'])} s, "
+                                                         f"vehicle {at['vehicle']}, obstacle {at['obstacle']}" if at else "")),
+        ("min pair clearance [m] (surface)",
+         f"{fmt(metrics['min_pair_clearance'])}" + (f" at t = {fmt(metrics['min_pair_clearance_time'])} s, "
+                                                     f"vehicles {pair[0]} and {pair[1]}" if pair else "")),
         ("min obstacle-centre distance [m]", fmt(metrics["min_obstacle_distance"])),
-        ("min pair distance [m]", fmt(metrics["min_pair_distance"])),
+        ("min pair centre distance [m]", fmt(metrics["min_pair_distance"])),
         ("adjacent distance range [m]",
          f"{fmt(metrics['adjacent_distance_min'])} .. {fmt(metrics['adjacent_distance_max'])}"),
         ("time outside barrier bounds [s]", fmt(metrics["time_outside_barrier_bounds_s"])),
-        ("safety held (obstacle / pair / adjacent)",
-         f"{s.get('obstacle_clearance_held')} / {s.get('pair_clearance_held')} / {s.get('adjacent_bounds_held')}"),
+        ("clearance > 0 (obstacle / pair)", f"{s.get('obstacle_clearance')} / {s.get('pair_clearance')}"),
+        ("paper's criteria (d̲_o / (d̲, d̄))", f"{s.get('obstacle_safety_distance')} / {s.get('adjacent_bounds')}"),
         ("max wheel torque [N m]", fmt(metrics.get("max_wheel_torque"))),
     ]
     if "max_wheel_slip" in metrics:
@@ -183,6 +203,9 @@ def summary_table(metrics: dict[str, Any]) -> str:
     rows.append(("wall time [s]", fmt(metrics["wall_time_s"])))
     width = max(len(r[0]) for r in rows)
     lines = [f"{k.ljust(width)}  {v}" for k, v in rows]
+    failed = [c for c in metrics.get("checks", []) if c["verdict"] not in ("held", "n/a")]
+    lines.append(f"{'checks'.ljust(width)}  " + ("all hold" if not failed else ", ".join(
+        f"{c['check']} {c['verdict']}" for c in failed)))
     for e in metrics["events"][:10]:
         lines.append(f"  event t={e['time']:.3f}s {e['kind']}: {e['message']}")
     if len(metrics["events"]) > 10:

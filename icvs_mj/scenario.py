@@ -192,6 +192,24 @@ class MuJoCo:
 
 
 @dataclass(frozen=True)
+class Checks:
+    """Safety requirements that ``icvs-mj check``, ``icvs-mj run --strict`` and the pytest plugin verify on
+    every (plant, controller) run (docs/checks.md).  A limit left unset is not checked.  A scenario without a
+    ``[checks]`` table is checked against the paper's criteria (adjacent_bounds, obstacle_safety_distance) and
+    completion; see ``icvs_mj.checks.DEFAULT_CHECKS``."""
+
+    min_obstacle_clearance: float | None = None  # m: vehicle-obstacle surface clearance (centre distance - R_o - R_v) stays >= this
+    min_pair_clearance: float | None = None  # m: vehicle-pair surface clearance (centre distance - 2 R_v), all pairs, stays >= this
+    adjacent_bounds: bool = False  # the paper's criterion: every ring distance d_k stays inside (apf.d_min, apf.d_max)
+    obstacle_safety_distance: bool = False  # the paper's criterion: every vehicle-obstacle centre distance stays > apf.do_min
+    completed: bool = True  # the run reaches simulation.horizon (not stopped by a collision, failure or budget)
+    course_completed: bool = False  # the run completed and the swarm's centroid ended near the reference curve's end
+    max_wheel_slip_p99: float | None = None  # 99th percentile of |wheel slip| stays <= this (MuJoCo only; n/a on analytic)
+    plants: tuple[str, ...] = ("analytic", "mujoco")  # plants every check runs on (icvs_mj.plants.PLANTS)
+    controllers: tuple[str, ...] = ()  # controllers every check runs with; empty = control.controller
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str
     vehicles: Vehicles
@@ -207,6 +225,7 @@ class Scenario:
     uncertainty: Uncertainty = field(default_factory=Uncertainty)
     simulation: Simulation = field(default_factory=Simulation)
     mujoco: MuJoCo = field(default_factory=MuJoCo)
+    checks: Checks | None = None  # [checks]; None = the paper's criteria (icvs_mj.checks)
 
     @property
     def n_vehicles(self) -> int:
@@ -319,6 +338,8 @@ _BOUNDS: dict[type, dict[str, _Range]] = {
         "barrier_clamp": _Range(lo=0.0, hi=1.0, lo_open=True, hi_open=True),
     },
 }
+
+_BOUNDS[Checks] = {"min_obstacle_clearance": _GE0, "min_pair_clearance": _GE0, "max_wheel_slip_p99": _GT0}
 
 #: How fixed-length rows read, for the "wrong length" message (key: field path without indices).
 _ROW_LAYOUT: dict[str, str] = {
@@ -751,6 +772,26 @@ def _check_geometry(s: Scenario, source: str) -> None:
             )
 
 
+
+def _check_checks(s: Scenario, source: str) -> None:
+    """[checks]: plant and controller names come from their registries (no second list here)."""
+    if s.checks is None:
+        return
+    from icvs_mj.control.controller import CONTROLLERS
+    from icvs_mj.plants import PLANTS
+
+    for key, known in (("plants", PLANTS), ("controllers", CONTROLLERS)):
+        names = getattr(s.checks, key)
+        for i, name in enumerate(names):
+            if name not in known:
+                allowed = ", ".join(repr(x) for x in sorted(known))
+                raise _err(source, f"checks.{key}[{i}]", f"must be one of {allowed}{_did_you_mean(name, known)}",
+                           name)
+        if len(set(names)) != len(names):
+            raise _err(source, f"checks.{key}", "names a value twice", names)
+    if not s.checks.plants:
+        raise _err(source, "checks.plants", "must name at least one plant", s.checks.plants)
+
 # ----------------------------------------------------------------------------------------------------------
 # Overrides
 # ----------------------------------------------------------------------------------------------------------
@@ -886,6 +927,7 @@ def scenario_from_dict(data: dict, source: str = "<dict>") -> Scenario:
         raise _err(source, "name", "must not be empty", s.name)
     _check_sections(s, source)
     _check_geometry(s, source)
+    _check_checks(s, source)
     return s
 
 

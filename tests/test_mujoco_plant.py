@@ -33,8 +33,9 @@ def test_paper_course_completed_without_contact(mujoco_runs, paper_scenario, nam
         assert np.linalg.norm(p - np.asarray(ob.center), axis=-1).min() > ob.radius + rv
     assert m["min_pair_distance"] > 2 * rv
     # the summary states whether the paper's safety bounds held; with this realization they did
-    assert m["safety"] == {"obstacle_clearance_held": True, "pair_clearance_held": True,
-                           "adjacent_bounds_held": True}
+    assert m["safety"] == {"obstacle_clearance": "held", "pair_clearance": "held",
+                           "obstacle_safety_distance": "held", "adjacent_bounds": "held"}
+    assert m["min_obstacle_clearance"] > 0 and m["min_pair_clearance"] > 0
     assert m["min_obstacle_distance"] > paper_scenario.apf.do_min
     assert 2.0 < m["adjacent_distance_min"] and m["adjacent_distance_max"] < 6.0
     assert m["time_outside_barrier_bounds_s"] == 0.0 and m["barrier_events"] == []
@@ -71,7 +72,7 @@ def test_barrier_break_is_recorded_and_bounded(paper_scenario):
     s = load_scenario(SCENARIOS / "paper.toml", ["mujoco.realization=paper"])
     r = simulate(s, "mujoco", "lqr")
     m = compute_metrics(r, s)
-    assert not m["course_completed"] and not m["safety"]["adjacent_bounds_held"]
+    assert not m["course_completed"] and m["safety"]["adjacent_bounds"] == "violated"
     breaks = m["barrier_events"]
     assert breaks and all(set(e) >= {"time", "pair", "value"} for e in breaks)
     assert any(e["value"] <= 2.0 or e["value"] >= 6.0 for e in breaks)

@@ -15,7 +15,8 @@ import numpy as np
 
 from icvs_mj.result import RunResult, atomic_write_text
 
-METRIC_KEYS = ("W_beta_mean", "W_d", "min_obstacle_distance", "min_pair_distance", "adjacent_distance_min",
+METRIC_KEYS = ("W_beta_mean", "W_d", "min_obstacle_clearance", "min_pair_clearance", "min_obstacle_distance",
+               "min_pair_distance", "adjacent_distance_min",
                "adjacent_distance_max", "time_outside_barrier_bounds_s", "max_wheel_torque", "centroid_end_distance")
 
 
@@ -29,8 +30,19 @@ def trajectory_deviation(a: RunResult, b: RunResult) -> tuple[np.ndarray, np.nda
     return t, np.linalg.norm(pa - pb, axis=-1)
 
 
-def compare(scenario, controller: str | None, out: Path, *, force: bool = False) -> dict[str, Any]:
-    """Run ``scenario`` on both plants into ``out/analytic`` and ``out/mujoco`` and write the comparison."""
+def plant_verdict(metrics: dict[str, Any]) -> dict[str, Any]:
+    """Completion and safety of one plant's run: ``passed`` when every check (the scenario's [checks], else
+    the paper's criteria, completion included) held."""
+    failed = [c for c in metrics["checks"] if c["verdict"] not in ("held", "n/a")]
+    return {"completed": metrics["completed"], "t_end": metrics["t_end"], "course_completed": metrics["course_completed"],
+            "safety": metrics["safety"], "passed": not failed,
+            "failed_checks": [f"{c['check']} {c['verdict']}: value {c['value']}, limit {c['limit']}" for c in failed]}
+
+
+def compare(scenario, controller: str | None, out: Path, *, force: bool = False, figures: bool = True,
+            recording: bool = True) -> dict[str, Any]:
+    """Run ``scenario`` on both plants into ``out/analytic`` and ``out/mujoco`` and write the comparison;
+    ``summary["plants"][plant]["passed"]`` says whether that plant's run completed and held every check."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -40,7 +52,8 @@ def compare(scenario, controller: str | None, out: Path, *, force: bool = False)
     from icvs_mj.runner import prepare_output, run, write_json
 
     prepare_output(out, force)
-    runs = {p: run(scenario, p, controller, out / p) for p in ("analytic", "mujoco")}
+    runs = {p: run(scenario, p, controller, out / p, figures=figures, recording=recording)
+            for p in ("analytic", "mujoco")}
     ra, rm = runs["analytic"].result, runs["mujoco"].result
     t, dev = trajectory_deviation(ra, rm)
     ma, mm = runs["analytic"].metrics, runs["mujoco"].metrics
@@ -51,8 +64,13 @@ def compare(scenario, controller: str | None, out: Path, *, force: bool = False)
                "deviation_mean_m": float(dev.mean()) if dev.size else None,
                "deviation_final_m": [float(x) for x in dev[-1]] if dev.size else None,
                "max_wheel_slip": mm.get("max_wheel_slip"), "mujoco_completed": mm["completed"],
-               "analytic_completed": ma["completed"], "mujoco_events": mm["events"]}
+               "analytic_completed": ma["completed"], "mujoco_events": mm["events"],
+               "plants": {p: plant_verdict(o.metrics) for p, o in runs.items()}}
     write_json(out / "compare.json", summary)
+    if not figures:
+        summary["figures"] = []
+        write_json(out / "compare.json", summary)
+        return summary
     lines = ["t," + ",".join(f"deviation_{i}" for i in range(dev.shape[1]))]
     lines += [f"{tk:.6g}," + ",".join(f"{v:.6g}" for v in row) for tk, row in zip(t, dev, strict=True)]
     atomic_write_text(out / "deviation.csv", "\n".join(lines) + "\n")
@@ -84,7 +102,16 @@ def format_summary(summary: dict[str, Any]) -> str:
     def f(v):
         return "n/a" if v is None else (f"{v:.5g}" if isinstance(v, float) else str(v))
 
-    rows = [f"{'metric':32s} {'analytic':>12s} {'mujoco':>12s} {'delta':>12s}"]
+    rows = [f"{'plant':10s} {'completed':>10s} {'t_end [s]':>10s} {'course':>7s} {'clearance obst/pair':>22s} "
+            f"{'paper d̲_o / (d̲,d̄)':>24s}  checks"]
+    for p, v in summary["plants"].items():
+        s = v["safety"]
+        rows.append(f"{p:10s} {str(v['completed']):>10s} {f(v['t_end']):>10s} {str(v['course_completed']):>7s} "
+                    f"{s['obstacle_clearance'] + ' / ' + s['pair_clearance']:>22s} "
+                    f"{s['obstacle_safety_distance'] + ' / ' + s['adjacent_bounds']:>24s}  "
+                    + ("PASS" if v["passed"] else "FAIL: " + "; ".join(v["failed_checks"])))
+    rows.append("")
+    rows.append(f"{'metric':32s} {'analytic':>12s} {'mujoco':>12s} {'delta':>12s}")
     for k, d in summary["metrics"].items():
         rows.append(f"{k:32s} {f(d['analytic']):>12s} {f(d['mujoco']):>12s} {f(d['delta']):>12s}")
     rows.append(f"trajectory deviation: max {f(summary['deviation_max_m'])} m, mean {f(summary['deviation_mean_m'])} m")

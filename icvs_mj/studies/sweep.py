@@ -509,7 +509,8 @@ def grid(base: dict, params: Sequence[str | tuple[str, Sequence[Any]]], source: 
 
 def metric_value(record: dict[str, Any], metric: str) -> float:
     """``metric`` of a record as a float (NaN for a failed run or a missing/None value); dotted paths
-    reach into tables (``safety.pair_clearance_held``); booleans count as 0/1."""
+    reach into tables (``paper_criteria.adjacent_bounds.min``); booleans count as 0/1, and a verdict
+    (``safety.pair_clearance``) counts 1 when "held", 0 when "violated" and NaN when "not reached"."""
     if record.get("status") == "failed":
         return math.nan
     node: Any = record
@@ -519,7 +520,10 @@ def metric_value(record: dict[str, Any], metric: str) -> float:
         node = node[part]
     if isinstance(node, bool | int | float):
         return float(node)
-    return math.nan
+    return _VERDICT_VALUE.get(node, math.nan) if isinstance(node, str) else math.nan
+
+
+_VERDICT_VALUE = {"held": 1.0, "violated": 0.0}
 
 
 def numeric_metrics(record: dict[str, Any], prefix: str = "") -> list[str]:
@@ -531,7 +535,7 @@ def numeric_metrics(record: dict[str, Any], prefix: str = "") -> list[str]:
             continue
         if isinstance(v, dict):
             names += numeric_metrics(v, f"{prefix}{k}.")
-        elif isinstance(v, bool | int | float) or v is None:
+        elif isinstance(v, bool | int | float) or v is None or (isinstance(v, str) and v in (*_VERDICT_VALUE, "not reached")):
             names.append(prefix + k)
     return names
 
