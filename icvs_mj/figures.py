@@ -117,7 +117,7 @@ def plot_obstacles(ax: Axes, scenario: Scenario, *, rings: bool = True) -> None:
     for k, o in enumerate(scenario.obstacles):
         ax.add_patch(Circle(o.center, o.radius, facecolor="0.6", edgecolor="0.3", lw=1, zorder=1,
                             label="obstacle" if k == 0 else None))
-        ax.annotate(f"O{k + 1}", o.center, ha="center", va="center", fontsize=9, zorder=2)
+        ax.annotate(f"O{k}", o.center, ha="center", va="center", fontsize=9, zorder=2)
         if rings:
             ax.add_patch(Circle(o.center, apf.do_min, fill=False, ec=SAFETY_COLOR, ls="--", lw=1, zorder=1,
                                 label="safety distance $\\underline{d}_o$" if k == 0 else None))
@@ -141,7 +141,7 @@ def plot_trajectories(ax: Axes, scenario: Scenario, results: Results) -> Axes:
         for i in range(q.shape[1]):
             c = vehicle_color(i)
             ax.plot(q[:, i, 0], q[:, i, 1], color=c, ls=_style(j), lw=1.4, zorder=4,
-                    label=f"ICV {i + 1}" if j == 0 else None)
+                    label=f"ICV {i}" if j == 0 else None)
             ok = np.flatnonzero(np.all(np.isfinite(q[:, i]), axis=1))
             if ok.size:
                 ax.plot(*q[ok[0], i, :2], "o", color=c, ms=4, zorder=5)
@@ -170,7 +170,7 @@ def plot_adjacent_distances(ax: Axes, scenario: Scenario, results: Results) -> A
         n = d.shape[1]
         for k in range(n):
             ax.plot(t, d[:, k], color=vehicle_color(k), ls=_style(j), lw=1.2,
-                    label=f"$d_{{{k + 1}{(k + 1) % n + 1}}}$" if j == 0 else None)
+                    label=f"$d_{{{k}{(k + 1) % n}}}$" if j == 0 else None)
     t, d_f = results[0].arrays["t"], results[0].arrays["d_f"]
     ax.plot(t, d_f, color="k", lw=1.2, label="$d_f$")
     ax.plot(t, d_f - eb, color="tab:red", ls="--", lw=1.0, label="$d_f \\pm \\bar{e}$")
@@ -189,10 +189,10 @@ def plot_obstacle_distance(ax: Axes, scenario: Scenario, results: Results, k: in
     for j, r in enumerate(results):
         t, d = r.arrays["t"], r.arrays["d_obs"][:, :, k]
         for i in range(d.shape[1]):
-            ax.plot(t, d[:, i], color=vehicle_color(i), ls=_style(j), lw=1.2, label=f"ICV {i + 1}" if j == 0 else None)
+            ax.plot(t, d[:, i], color=vehicle_color(i), ls=_style(j), lw=1.2, label=f"ICV {i}" if j == 0 else None)
     ax.axhline(scenario.apf.do_min, color=SAFETY_COLOR, ls="--", lw=1, label="$\\underline{d}_o$")
     ax.axhline(scenario.apf.do_max, color=ACTIVATION_COLOR, ls=":", lw=1.2, label="$\\bar{d}_o$")
-    ax.set_title(f"distance to obstacle {k + 1}", fontsize=10)
+    ax.set_title(f"distance to obstacle O{k}", fontsize=10)
     ax.set_ylabel("distance (m)")
     ax.grid(True, alpha=0.3)
     return ax
@@ -289,7 +289,7 @@ def fig_per_vehicle(results: Results, columns: Sequence[tuple[str, Callable[[Run
             ax = axes[i, c]
             ax.grid(True, alpha=0.3)
             ax.tick_params(labelsize=8)
-            ax.set_ylabel(f"ICV {i + 1}\n{ylabel}", fontsize=8)
+            ax.set_ylabel(f"ICV {i}\n{ylabel}", fontsize=8)
         axes[-1, c].set_xlabel("t (s)")
     if len(results) > 1:
         axes[0, -1].legend(fontsize=8, loc="upper right", framealpha=0.8)
@@ -366,11 +366,27 @@ FIGURES: tuple[tuple[str, Callable[[Scenario, list[RunResult]], tuple[Figure, ob
 SLIP_FIGURE = ("mujoco_wheel_slip.png", fig_wheel_slip)
 
 
+def clipped_legends(fig: Figure) -> list:
+    """The legends of ``fig`` that stick out of the figure (after a draw), which a plain save would cut off."""
+    box = fig.bbox
+    legends = [*fig.legends, *(a for ax in fig.axes for a in [ax.get_legend(), *ax.artists] if isinstance(a, Legend))]
+    out = []
+    for leg in legends:
+        e = leg.get_window_extent()  # the figure's own renderer (the save just drew it)
+        if e.x0 < box.x0 - 0.5 or e.y0 < box.y0 - 0.5 or e.x1 > box.x1 + 0.5 or e.y1 > box.y1 + 0.5:
+            out.append(leg)
+    return out
+
+
 def save_figure(fig: Figure, path: str | os.PathLike) -> Path:
-    """Save ``fig`` as PNG at :data:`DPI` through a temporary file and a rename."""
+    """Save ``fig`` as PNG at :data:`DPI` through a temporary file and a rename.  A legend that would be cut
+    off (placed outside the axes without room for it) makes the figure save with a tight bounding box
+    instead, so nothing drawn is ever lost."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     fig.savefig(tmp, dpi=DPI, format="png")
+    if clipped_legends(fig):
+        fig.savefig(tmp, dpi=DPI, format="png", bbox_inches="tight", pad_inches=0.1)
     os.replace(tmp, path)
     return path
 

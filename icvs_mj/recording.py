@@ -38,9 +38,16 @@ labels shown to people are 1-based, "ICV 1", as in the paper):
 
 Recording properties ``run`` and ``metrics`` carry the same facts as small typed values.
 
-Rerun's 2D view draws +y downwards (image convention; rerun issue #1387, no y-up option in 0.41), so the
-x-y scene appears mirrored top to bottom compared with the paper's Fig. 4.  The logged coordinates are the
-true ones (hover shows them); the 3D view (z up, seen from -y) has the paper's orientation.
+Rerun's 2D view draws +y downwards (image convention; rerun issue #1387, no y-up option in 0.41).  So that the
+x-y scene appears as in the paper's Fig. 4 and the figures (y up), ``world`` carries a static
+``Transform3D(scale=[1, -1, 1])`` (:data:`Y_UP`) and the 2D view is rooted at ``/`` with ``world/**`` as its
+contents: everything under ``world`` keeps its true coordinates (x, y in m) and is drawn mirrored once, the
+right way up.  The 3D view (z up) has the paper's orientation too; its default camera looks at the swarm from
+behind and above and follows ``world3d/swarm`` (the centroid of the axle points, per sample).
+
+Numbering: vehicle ``i`` is ``vehicles.poses[i]``, ``v{i}`` and "ICV i"; ring pair ``k`` joins vehicles k and
+k+1 mod N; obstacle ``k`` is ``obstacles[k]``, "O{k}": 0-based everywhere, as in ``--set``, the events and
+metrics.json.
 """
 
 from __future__ import annotations
@@ -74,6 +81,8 @@ CASTER_RADIUS = 0.05
 OBSTACLE_HEIGHT = 1.0
 HEADING_ARROW = 1.0  # m
 GUIDANCE_SCALE = 0.5  # s: the f_i arrow is f_i * 0.5 s
+#: the static transform of ``world`` that turns Rerun's y-down 2D view into the paper's y-up x-y plane
+Y_UP = (1.0, -1.0, 1.0)
 
 #: matplotlib's tab10, so the recording and the figures agree on each vehicle's colour.
 PALETTE = np.array([
@@ -96,11 +105,16 @@ def vehicle_color(i: int) -> tuple[int, int, int]:
 
 
 def icv(i: int) -> str:
-    return f"ICV {i + 1}"
+    """A vehicle's label: 0-based, the index of ``vehicles.poses``, of ``v{i}`` and of the events."""
+    return f"ICV {i}"
 
 
 def pair_label(k: int, n: int) -> str:
-    return f"d {k + 1}–{(k + 1) % n + 1}"
+    return f"d {k}–{(k + 1) % n}"
+
+
+def obstacle_label(k: int) -> str:
+    return f"O{k}"
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -146,15 +160,16 @@ def build_blueprint(scenario: Scenario, result: RunResult) -> rrb.Blueprint:
     has_3d = "chassis_pose" in result.arrays
     has_slip = "wheel_slip" in result.arrays or "lateral_slip" in result.arrays
     lo, hi = _scene_bounds(scenario, result)
-    scene_views = [rrb.Spatial2DView(origin="world", name="Scene (x–y)",
+    # the view's y axis is the world's -y (Y_UP), so the bounds are mirrored too
+    scene_views = [rrb.Spatial2DView(origin="/", contents="+ /world/**", name="Scene (x–y)",
                                      visual_bounds=rrb.VisualBounds2D(x_range=[lo[0], hi[0]],
-                                                                      y_range=[lo[1], hi[1]]))]
+                                                                      y_range=[-hi[1], -lo[1]]))]
     if has_3d:
-        c = 0.5 * (lo + hi)
+        c, eye = swarm_camera(result)
         scene_views.append(rrb.Spatial3DView(
             origin="world3d", name="MuJoCo 3D",
-            eye_controls=rrb.EyeControls3D(position=[c[0], lo[1] - 0.6 * (hi[0] - lo[0]), 0.35 * (hi[0] - lo[0])],
-                                           look_target=[c[0], c[1], 0.0], eye_up=[0.0, 0.0, 1.0])))
+            eye_controls=rrb.EyeControls3D(position=eye, look_target=c, eye_up=[0.0, 0.0, 1.0],
+                                           tracking_entity="world3d/swarm")))
     left = rrb.Vertical(
         rrb.Tabs(*scene_views, active_tab=0),
         rrb.Tabs(rrb.TextLogView(origin="events", name="Events"),
@@ -170,7 +185,7 @@ def build_blueprint(scenario: Scenario, result: RunResult) -> rrb.Blueprint:
                      tsv("series/beta", "Sliding variable β (Fig. 7)"),
                      tsv("series/alpha", "Adaptive estimate α (Eq. 42)"),
                      tsv("series/W_beta", "Accumulated constraint error W_β = ∫|β| dt (Eq. 72)"), name="Formation"),
-        rrb.Grid(*[tsv(f"series/obstacle_distance/o{k}", f"Distance to obstacle {k + 1} (Fig. 6{'abc'[k] if k < 3 else ''})")
+        rrb.Grid(*[tsv(f"series/obstacle_distance/o{k}", f"Distance to obstacle O{k} (Fig. 6{'abc'[k] if k < 3 else ''})")
                    for k in range(len(scenario.obstacles))],
                  tsv("series/obstacle_activation", "Vehicles within d̄_o (Fig. 6d)"),
                  grid_columns=2, name="Obstacles"),
@@ -200,6 +215,20 @@ def build_blueprint(scenario: Scenario, result: RunResult) -> rrb.Blueprint:
 # ----------------------------------------------------------------------------------------------------------
 # Helpers
 # ----------------------------------------------------------------------------------------------------------
+
+
+def swarm_camera(result: RunResult) -> tuple[list[float], list[float]]:
+    """(look target, eye) of the 3D view's default camera: the swarm's centroid at the first sample, seen from
+    behind its mean initial heading and above, from a distance that shows the whole formation."""
+    q0 = result.arrays["q"][0]
+    c = q0[:, :2].mean(axis=0)
+    spread = float(np.max(np.linalg.norm(q0[:, :2] - c, axis=1))) if len(q0) else 1.0
+    dist = 2.8 * spread + 4.0  # m: the formation plus a vehicle length on each side fills most of the view
+    psi = math.atan2(np.sin(q0[:, 2]).mean(), np.cos(q0[:, 2]).mean())
+    back = -np.array([math.cos(psi), math.sin(psi)])
+    side = np.array([-back[1], back[0]])
+    eye = c + dist * (0.75 * back + 0.45 * side)
+    return [float(c[0]), float(c[1]), 0.0], [float(eye[0]), float(eye[1]), 0.6 * dist]
 
 
 def _time_column(t: np.ndarray) -> rr.TimeColumn:
@@ -291,6 +320,7 @@ def _style(names: Sequence[str], colors: Sequence[Sequence[int]], widths: float 
 def _log_scene(rec: rr.RecordingStream, t: rr.TimeColumn, scenario: Scenario, result: RunResult) -> None:
     a = result.arrays
     q, f, K, n = a["q"], a["f"], a["q"].shape[0], result.n_vehicles
+    rec.log("world", rr.Transform3D(scale=Y_UP), static=True)
     rec.log("world/reference", rr.LineStrips2D([_reference_polyline(scenario)], radii=[0.06],
                                                colors=[_rgba(BLACK)], labels=["reference y_a(x)"],
                                                draw_order=[5.0]), static=True)
@@ -303,7 +333,7 @@ def _log_scene(rec: rr.RecordingStream, t: rr.TimeColumn, scenario: Scenario, re
         c, r = scenario.obstacle_centers(), scenario.obstacle_radii()
         m = len(r)
         rec.log("world/obstacles/body", rr.Points2D(c, radii=r, colors=[_rgba(GREY, 200)] * m,
-                                                    labels=[f"O{k + 1}" for k in range(m)], draw_order=[1.0]),
+                                                    labels=[obstacle_label(k) for k in range(m)], draw_order=[1.0]),
                 static=True)
         rec.log("world/obstacles/safety", rr.Ellipses2D(centers=c, half_sizes=np.full((m, 2), scenario.apf.do_min),
                                                         colors=[_rgba(SAFETY_COLOR)] * m, line_radii=[0.06],
@@ -426,7 +456,7 @@ def _log_events(rec: rr.RecordingStream, result: RunResult) -> None:
         if e.vehicle is not None:
             who.append(icv(e.vehicle))
         if e.pair is not None:
-            who.append(f"pair {e.pair[0] + 1}–{e.pair[1] + 1}")
+            who.append(f"pair {e.pair[0]}–{e.pair[1]}")
         val = f" (value {e.value:.6g})" if e.value is not None and math.isfinite(e.value) else ""
         times.append(float(e.time) if math.isfinite(e.time) else t_end)
         texts.append(f"[{e.kind}] {' '.join(who) + ': ' if who else ''}{e.message}{val}")
@@ -520,6 +550,10 @@ def _log_3d(rec: rr.RecordingStream, t: rr.TimeColumn, scenario: Scenario, resul
     lo, hi = _scene_bounds(scenario, result)
     c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
     rec.log("world3d", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    centroid = np.ascontiguousarray(np.c_[pose[:, :, :2].mean(axis=1), np.zeros(K)])
+    rec.send_columns("world3d/swarm", indexes=[t], columns=rr.Transform3D.columns(translation=centroid))
+    rec.log("world3d/swarm/centroid", rr.Points3D([[0.0, 0.0, 0.02]], radii=[0.08], colors=[_rgba(BLACK)]),
+            static=True)
     rec.log("world3d/floor", rr.Boxes3D(centers=[[c[0], c[1], -0.01]], half_sizes=[[h[0], h[1], 0.01]],
                                         colors=[_rgba((205, 205, 200))], fill_mode="solid"), static=True)
     ref = _reference_polyline(scenario)
@@ -530,7 +564,7 @@ def _log_3d(rec: rr.RecordingStream, t: rr.TimeColumn, scenario: Scenario, resul
         m = len(r)
         rec.log("world3d/obstacles", rr.Cylinders3D(
             lengths=[OBSTACLE_HEIGHT] * m, radii=r, centers=np.c_[oc, np.full(m, OBSTACLE_HEIGHT / 2)],
-            colors=[_rgba(GREY)] * m, fill_mode="solid", labels=[f"O{k + 1}" for k in range(m)]), static=True)
+            colors=[_rgba(GREY)] * m, fill_mode="solid", labels=[obstacle_label(k) for k in range(m)]), static=True)
         ang = np.linspace(0, 2 * np.pi, 97)
         for name, rad, col in (("safety", scenario.apf.do_min, SAFETY_COLOR),
                                ("activation", scenario.apf.do_max, ACTIVATION_COLOR)):

@@ -100,3 +100,21 @@ def test_reusable_axes_pieces(runs):
     paths = [line for line in ax1.lines if len(line.get_xdata()) == arc.t.size]
     assert len(paths) == 2 * s.n_vehicles
     assert len(ax1.patches) >= 3 * len(s.obstacles)  # discs and both rings
+
+
+def test_no_figure_cuts_off_its_legend(runs, tmp_path):
+    """Every per-run figure keeps its legends inside the figure; a legend placed outside the axes without
+    room makes save_figure fall back to a tight bounding box rather than cut it off."""
+    s, arc, lqr = runs
+    for name, builder in figures.FIGURES:
+        fig, _ = builder(s, [arc, lqr])
+        figures.save_figure(fig, tmp_path / name)
+        assert not figures.clipped_legends(fig), name
+    fig = Figure(figsize=(4, 3), dpi=figures.DPI)
+    ax = fig.subplots()
+    ax.plot([0, 1], [0, 1], label="a long legend entry")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    path = figures.save_figure(fig, tmp_path / "outside.png")
+    assert figures.clipped_legends(fig)  # on the 4 x 3 in canvas it sticks out ...
+    with Image.open(path) as im:
+        assert im.size[0] > 4 * figures.DPI  # ... so the file was saved wide enough to hold it

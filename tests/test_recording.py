@@ -34,6 +34,7 @@ class Rrd:
 
     def __init__(self, path):
         reader = RrdReader(path)
+        self.path = path
         self.temporal: dict[str, list] = defaultdict(list)
         self.static: dict[str, list] = defaultdict(list)
         for c in reader.stream().collect().stream().to_chunks():
@@ -166,7 +167,7 @@ def test_paper_recording_entities_and_values(paper_run):
     np.testing.assert_array_equal(lim, [[s.apf.do_min, s.apf.do_max]] * 2)
     # series styles: one name per line
     names = rrd.static_value("series/beta", "SeriesLines:names")
-    assert names == [f"ICV {i + 1}" for i in range(n)]
+    assert names == [f"ICV {i}" for i in range(n)]  # 0-based, as v{i}, vehicles.poses[i] and the events
 
     # scene: per-sample positions, footprints, arrows and links (stored as float32)
     for i in (0, n - 1):
@@ -200,7 +201,7 @@ def test_paper_recording_blueprint_events_info(paper_run):
     assert check_for_rrd_footer(str(path))
     assert rrd.blueprint_stores
     classes = {(c, o) for c, _, o in rrd.views}
-    assert ("2D", "world") in classes
+    assert ("2D", "/") in classes
     assert ("TimeSeries", "series/adjacent_distance") in classes
     assert ("TimeSeries", "series/beta") in classes
     assert ("TextLog", "events") in classes
@@ -230,6 +231,39 @@ def test_recording_round_trip_other_swarms(name, tmp_path):
     assert links.shape == (r.t.size, r.n_vehicles * 4)
 
 
+def test_scene_is_drawn_y_up(paper_run):
+    """Rerun's 2D view draws its +y downwards; the scene's root transform mirrors y once, so a point with a
+    larger world y is drawn higher on screen (smaller view y), as in the paper's Fig. 4 and the figures."""
+    s, r, _, _, rrd = paper_run
+    assert rrd.static_value("world", "Transform3D:scale") == [[1.0, -1.0, 1.0]]
+    # the 2D view sits above that transform (origin "/", contents world/**), so the mirror applies
+    (view,) = [(name, origin) for c, name, origin in rrd.views if c == "2D"]
+    assert view[1] == "/"
+    scale = np.array(rrd.static_value("world", "Transform3D:scale")[0])[:2]
+    _, pos = rrd.column("world/vehicles/v0/position", "Points2D:positions")
+    # the true coordinates are logged (hover shows them) ...
+    np.testing.assert_allclose(pos[0], r.q[0, 0, :2], rtol=1e-6)
+    # ... and on screen the reference curve's highest point (y = 21 at x = 15) is above its lowest (y = 9)
+    pts = np.array(s.reference.points)
+    screen_y = (pts * scale)[:, 1]
+    assert screen_y[np.argmax(pts[:, 1])] < screen_y[np.argmin(pts[:, 1])]
+    # the default 2D bounds are in view coordinates: every vehicle's mirrored track lies inside them
+    (bounds,) = blueprint_values(rrd, "VisualBounds2D:range")
+    y_view = r.q[..., 1] * scale[1]
+    assert bounds["y_range"][0] < y_view.min() and y_view.max() < bounds["y_range"][1]
+    assert bounds["x_range"][0] < r.q[..., 0].min() and r.q[..., 0].max() < bounds["x_range"][1]
+
+
+def blueprint_values(rrd: Rrd, column: str) -> list:
+    out = []
+    for store in rrd.blueprint_stores:
+        for c in RrdReader(rrd.path).stream(store=store).collect().stream().to_chunks():
+            rb = c.to_record_batch()
+            if column in rb.schema.names:
+                out += [v for v in rb.column(column)[0].as_py()]
+    return out
+
+
 def test_events_levels_and_two_recordings_in_one_process(tmp_path, paper_run):
     from icvs_mj.result import Event
 
@@ -245,7 +279,7 @@ def test_events_levels_and_two_recordings_in_one_process(tmp_path, paper_run):
     assert list(levels[:, 0]) == ["INFO", "WARN", "ERROR", "WARN"]  # start, barrier, collision, stopped
     np.testing.assert_array_equal(t[1:3], _ns([1.0, 2.0]))
     _, text = a.column("events", "TextLog:text")
-    assert "pair 1–2" in text[1, 0] and "ICV 3" in text[2, 0]
+    assert "pair 0–1" in text[1, 0] and "ICV 2" in text[2, 0]
     np.testing.assert_array_equal(b.scalars("series/beta")[1], r.beta + 1.0)
     np.testing.assert_array_equal(a.scalars("series/beta")[1], r.beta)
 
@@ -301,6 +335,17 @@ def test_mujoco_style_result_writes_3d(paper_run, tmp_path):
     np.testing.assert_array_equal(lat, mj.lateral_slip)
     assert ("3D", "world3d") in {(c, o) for c, _, o in rrd.views}
     assert ("TimeSeries", "series/slip/left") in {(c, o) for c, _, o in rrd.views}
+    # the default camera frames the swarm (not the whole course) and follows its centroid
+    c0 = mj.q[0, :, :2].mean(axis=0)
+    (target,) = blueprint_values(rrd, "EyeControls3D:look_target")
+    (eye,) = blueprint_values(rrd, "EyeControls3D:position")
+    assert blueprint_values(rrd, "EyeControls3D:tracking_entity") == ["world3d/swarm"]
+    np.testing.assert_allclose(target[:2], c0, atol=1e-9)
+    spread = np.linalg.norm(mj.q[0, :, :2] - c0, axis=1).max()
+    assert 2 * spread < np.linalg.norm(np.subtract(eye, target)) < 4 * spread + 5.0  # formation fills the view
+    assert eye[2] > 0  # above the floor, looking down at the swarm
+    _, centroid = rrd.column("world3d/swarm", "Transform3D:translation")
+    np.testing.assert_allclose(centroid[:, :2], mj.chassis_pose[:, :, :2].mean(axis=1), rtol=1e-6, atol=1e-5)
 
 
 def test_failed_write_leaves_no_file(paper_run, tmp_path):

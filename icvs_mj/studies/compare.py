@@ -76,7 +76,8 @@ def compare(scenario, controller: str | None, out: Path, *, force: bool = False,
     atomic_write_text(out / "deviation.csv", "\n".join(lines) + "\n")
     files = []
     both = [ra, rm]
-    fig, ax = plt.subplots(figsize=(10, 5))
+    fig, ax = plt.subplots(figsize=(12, 6))
+    fig.subplots_adjust(left=0.06, right=0.83, top=0.94, bottom=0.09)  # room for the legends at the right
     plot_trajectories(ax, scenario, both)
     files.append(save_figure(fig, out / "compare_trajectories.png"))
     fig, ax = plt.subplots(figsize=(10, 4))
@@ -84,7 +85,7 @@ def compare(scenario, controller: str | None, out: Path, *, force: bool = False,
     files.append(save_figure(fig, out / "compare_adjacent_distances.png"))
     fig, ax = plt.subplots(figsize=(10, 4))
     for i in range(dev.shape[1]):
-        ax.plot(t, dev[:, i], label=f"ICV {i + 1}")
+        ax.plot(t, dev[:, i], label=f"ICV {i}")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("|p_mujoco - p_analytic| [m]")
     ax.set_title("Trajectory deviation: contact physics vs the reduced model")

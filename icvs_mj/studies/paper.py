@@ -205,10 +205,10 @@ class PaperReport:
         write_json(self.out / "table4.json", out[self.plants[0]])
         self.results["table4"] = out
         rows = [{"plant": p, "method": m, **{k: v for k, v in row.items() if k != "W_beta"},
-                 **{f"W_beta_{i + 1}": w for i, w in enumerate(row["W_beta"] or [])}}
+                 **{f"W_beta_{i}": w for i, w in enumerate(row["W_beta"] or [])}}
                 for p, t in out.items() for m, row in t.items()]
         n = max((len(r["W_beta"] or []) for t in out.values() for r in t.values()), default=0)
-        cols = ["plant", "method"] + [f"W_beta_{i + 1}" for i in range(n)] + [
+        cols = ["plant", "method"] + [f"W_beta_{i}" for i in range(n)] + [
             "W_beta_mean", "reduction_pct", "paper_W_beta_mean", "paper_reduction_pct", "relative_difference",
             "reduction_difference_points", "status"]
         atomic_write_text(self.out / "table4.csv", _csv(rows, cols))
@@ -217,7 +217,7 @@ class PaperReport:
             model = next(iter(t.values())).get("model")
             text.append(f"### {plant} (reduced model variant: `{model}`)")
             text.append(_md_table(
-                ["method", "k1", "k2", "α(0)"] + [f"W_{i + 1}^β" for i in range(n)] +
+                ["method", "k1", "k2", "α(0)"] + [f"W_{i}^β" for i in range(n)] +
                 ["mean W^β [rad]", "paper [rad]", "rel. diff", "reduction [%]", "paper [%]", "Δ [points]"],
                 [[m, *(TABLE4[m][1:] if TABLE4[m][1] is not None else ("--", "--", "--")), *(r["W_beta"] or []),
                   r["W_beta_mean"], r["paper_W_beta_mean"],
