@@ -34,6 +34,7 @@ from icvs_mj.registry import (
     FILTERS,
     INTEGRATORS,
     MODEL_VARIANTS,
+    PLANTS,
     REALIZATIONS,
     SATURATIONS,
     SENSING,
@@ -212,21 +213,39 @@ class MuJoCo:
 class Sensing:
     """The ``sense`` stage: what the controller measures of the plant state (``icvs_mj.pipeline.sense``)."""
 
-    model: Annotated[str, SENSING] = "ideal"
+    model: Annotated[str, SENSING] = "ideal"  # sensing model by name (icvs_mj.registry.SENSING); ideal = exact state
 
 
 @dataclass(frozen=True)
 class Communication:
     """The ``communicate`` stage: what each vehicle knows of the others (``icvs_mj.pipeline.communicate``)."""
 
-    model: Annotated[str, COMMUNICATION] = "ideal"
+    model: Annotated[str, COMMUNICATION] = "ideal"  # communication model by name; ideal = instant, lossless V2V
 
 
 @dataclass(frozen=True)
 class Filter:
     """The ``filter`` stage between the controller's τ and its realization (``icvs_mj.pipeline.filter``)."""
 
-    kind: Annotated[str, FILTERS] = "none"
+    kind: Annotated[str, FILTERS] = "none"  # filter by name (icvs_mj.registry.FILTERS); none = τ passes unchanged
+
+
+@dataclass(frozen=True)
+class Checks:
+    """Safety requirements that ``icvs-mj check``, ``icvs-mj run --strict`` and the pytest plugin verify on
+    every (plant, controller) run (docs/checks.md).  A limit left unset is not checked.  A scenario without a
+    ``[checks]`` table is checked against the paper's criteria (adjacent_bounds, obstacle_safety_distance) and
+    completion; see ``icvs_mj.checks.DEFAULT_CHECKS``."""
+
+    min_obstacle_clearance: float | None = None  # m: vehicle-obstacle surface clearance (centre distance - R_o - R_v) stays >= this
+    min_pair_clearance: float | None = None  # m: vehicle-pair surface clearance (centre distance - 2 R_v), all pairs, stays >= this
+    adjacent_bounds: bool = False  # the paper's criterion: every ring distance d_k stays inside (apf.d_min, apf.d_max)
+    obstacle_safety_distance: bool = False  # the paper's criterion: every vehicle-obstacle centre distance stays > apf.do_min
+    completed: bool = True  # the run reaches simulation.horizon (not stopped by a collision, failure or budget)
+    course_completed: bool = False  # the run completed and the swarm's centroid ended near the reference curve's end
+    max_wheel_slip_p99: float | None = None  # 99th percentile of |wheel slip| stays <= this (MuJoCo only; n/a on analytic)
+    plants: tuple[Annotated[str, PLANTS], ...] = ("analytic", "mujoco")  # plants every check runs on
+    controllers: tuple[Annotated[str, CONTROLLERS], ...] = ()  # controllers every check runs with; empty = control.controller
 
 
 @dataclass(frozen=True)
@@ -249,6 +268,7 @@ class Scenario:
     sensing: Sensing = field(default_factory=Sensing)
     communication: Communication = field(default_factory=Communication)
     filter: Filter = field(default_factory=Filter)
+    checks: Checks | None = None  # [checks]; None = the paper's criteria (icvs_mj.checks)
 
     @property
     def nominal_vehicle(self) -> Vehicle:
@@ -359,6 +379,8 @@ _BOUNDS: dict[type, dict[str, _Range]] = {
         "barrier_clamp": _Range(lo=0.0, hi=1.0, lo_open=True, hi_open=True),
     },
 }
+
+_BOUNDS[Checks] = {"min_obstacle_clearance": _GE0, "min_pair_clearance": _GE0, "max_wheel_slip_p99": _GT0}
 
 #: How fixed-length rows read, for the "wrong length" message (key: field path without indices).
 _ROW_LAYOUT: dict[str, str] = {
@@ -781,6 +803,19 @@ def _check_geometry(s: Scenario, source: str) -> None:
             )
 
 
+
+def _check_checks(s: Scenario, source: str) -> None:
+    """[checks]: plant and controller names are checked against their registries by the converter; here
+    only that none is named twice and at least one plant is."""
+    if s.checks is None:
+        return
+    for key in ("plants", "controllers"):
+        names = getattr(s.checks, key)
+        if len(set(names)) != len(names):
+            raise _err(source, f"checks.{key}", "names a value twice", names)
+    if not s.checks.plants:
+        raise _err(source, "checks.plants", "must name at least one plant", s.checks.plants)
+
 # ----------------------------------------------------------------------------------------------------------
 # Overrides
 # ----------------------------------------------------------------------------------------------------------
@@ -916,6 +951,7 @@ def scenario_from_dict(data: dict, source: str = "<dict>") -> Scenario:
         raise _err(source, "name", "must not be empty", s.name)
     _check_sections(s, source)
     _check_geometry(s, source)
+    _check_checks(s, source)
     return s
 
 
