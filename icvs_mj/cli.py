@@ -111,7 +111,7 @@ def cmd_check(args) -> int:
         raise ICVSError(f"--plant {args.plant} leaves no plant of the scenarios' [checks].plants to run")
     print(format_table(runs))
     if junit is not None:
-        from icvs_mj.result import atomic_write_text
+        from icvs_mj.output import atomic_write_text
 
         junit.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(junit, junit_xml(runs))

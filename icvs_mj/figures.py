@@ -38,7 +38,6 @@ RESULT_COLORS = ("C0", "C3", "C2", "C1", "C4", "C5", "C6", "C8", "C9")
 RESULT_STYLES = ("-", "--", ":", "-.")
 SAFETY_COLOR = "tab:orange"
 ACTIVATION_COLOR = "tab:blue"
-_TRAY = np.array([[0.25, -0.28], [0.25, 0.28], [-0.65, 0.28], [-0.65, -0.28]])  # body frame outline, m
 _COMPONENT = {"x": (0, "x", "N"), "y": (1, "y", "N"), "psi": (2, "ψ", "N·m")}
 
 Results = RunResult | Sequence[RunResult]
@@ -90,11 +89,9 @@ def _result_legend(ax: Axes, labels: Sequence[str], loc: str = "upper right", co
 
 
 def _reference_polyline(scenario: Scenario, n: int = 400) -> np.ndarray:
-    from icvs_mj.control.reference import ReferenceCurve
+    from icvs_mj.control.reference import reference_polyline
 
-    ref = scenario.reference
-    return ReferenceCurve.from_points(ref.points, degree=ref.degree, speed=ref.speed,
-                                      traverse_time=ref.traverse_time, n_table=8).polyline(n)
+    return reference_polyline(scenario.reference, n)
 
 
 def _new_figure(size: tuple[float, float], **margins: float) -> Figure:
@@ -136,6 +133,9 @@ def plot_trajectories(ax: Axes, scenario: Scenario, results: Results) -> Axes:
     pts = np.asarray(scenario.reference.points, float)
     ax.plot(pts[:, 0], pts[:, 1], "k^", ms=5, zorder=3, label="reference points")
     n = scenario.n_vehicles
+    from icvs_mj.plants.mujoco.scene import vehicle_geometry
+
+    tray = vehicle_geometry(scenario.vehicle).outline()  # the simulated vehicle's outline
     for j, r in enumerate(results):
         q = r.arrays["q"]
         for i in range(q.shape[1]):
@@ -147,7 +147,7 @@ def plot_trajectories(ax: Axes, scenario: Scenario, results: Results) -> Axes:
                 ax.plot(*q[ok[0], i, :2], "o", color=c, ms=4, zorder=5)
                 x, y, psi = q[ok[-1], i]
                 R = np.array([[math.cos(psi), -math.sin(psi)], [math.sin(psi), math.cos(psi)]])
-                ax.add_patch(Polygon(_TRAY @ R.T + [x, y], closed=True, fc=c, ec="k", lw=0.5, alpha=0.8, zorder=6))
+                ax.add_patch(Polygon(tray @ R.T + [x, y], closed=True, fc=c, ec="k", lw=0.5, alpha=0.8, zorder=6))
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from icvs_mj.control.reference import reference_end
 from icvs_mj.result import RunResult
 from icvs_mj.scenario import Scenario
 
@@ -195,9 +196,7 @@ def compute_metrics(result: RunResult, scenario: Scenario) -> dict[str, Any]:
     centroid_end = _last(a["q"])[:, :2].mean(axis=0)
     min_obstacle, min_pair = _min(d_obs), _min(pairs)
     ref = scenario.reference
-    pts = np.asarray(ref.points, dtype=float)
-    coeffs = np.polyfit(pts[:, 0], pts[:, 1], len(pts) - 1 if ref.degree is None else ref.degree)
-    end = np.array([pts[-1, 0], np.polyval(coeffs, pts[-1, 0])])  # where p_a(t) comes to rest
+    end = reference_end(ref)  # where p_a(t) comes to rest
     m: dict[str, Any] = {
         "scenario": scenario.name,
         "plant": result.meta.get("plant"),

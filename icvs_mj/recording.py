@@ -63,6 +63,7 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
+from icvs_mj.output import fmt
 from icvs_mj.result import RunResult
 from icvs_mj.scenario import Scenario, scenario_to_toml
 
@@ -70,14 +71,6 @@ APPLICATION_ID = "icvs_mj"
 TIMELINE = "sim_time"
 
 #: Vehicle geometry in the body frame (axle midpoint origin, x forward, y left), as in the MJCF.
-TRAY_X = (-0.65, 0.25)
-TRAY_HALF_Y = 0.28
-TRAY_Z = (-0.02, 0.12)
-WHEEL_RADIUS = 0.08
-WHEEL_WIDTH = 0.04
-WHEEL_Y = 0.35  # u^L at -y, u^R at +y
-CASTER_POS = (-0.55, 0.0, -0.03)
-CASTER_RADIUS = 0.05
 OBSTACLE_HEIGHT = 1.0
 HEADING_ARROW = 1.0  # m
 GUIDANCE_SCALE = 0.5  # s: the f_i arrow is f_i * 0.5 s
@@ -254,15 +247,18 @@ def _rect(x0: float, x1: float, y0: float, y1: float) -> np.ndarray:
     return np.array([[x1, y0], [x1, y1], [x0, y1], [x0, y0], [x1, y0]])
 
 
-def footprint_body() -> np.ndarray:
+def footprint_body(vehicle=None) -> np.ndarray:
     """The closed tray outline (5, 2) in the body frame (the wheels, 0.16 m x 0.04 m, are left out: too
     small to see in the x-y scene, and they would triple the footprint data)."""
-    return _rect(TRAY_X[0], TRAY_X[1], -TRAY_HALF_Y, TRAY_HALF_Y)
+    from icvs_mj.plants.mujoco.scene import vehicle_geometry
+
+    g = vehicle_geometry(vehicle)
+    return _rect(g.tray_x[0], g.tray_x[1], -g.tray_half_y, g.tray_half_y)
 
 
-def footprints(q: np.ndarray) -> np.ndarray:
+def footprints(q: np.ndarray, vehicle=None) -> np.ndarray:
     """World outlines (K, 5, 2) of one vehicle's tray for poses ``q`` (K, 3)."""
-    body = footprint_body()
+    body = footprint_body(vehicle)
     c, s = np.cos(q[:, 2:3]), np.sin(q[:, 2:3])
     return np.stack([q[:, 0:1] + c * body[:, 0] - s * body[:, 1], q[:, 1:2] + s * body[:, 0] + c * body[:, 1]], -1)
 
@@ -278,12 +274,9 @@ def strips_array(strips: np.ndarray) -> pa.Array:
 
 
 def _reference_polyline(scenario: Scenario, n: int = 400) -> np.ndarray:
-    from icvs_mj.control.reference import ReferenceCurve
+    from icvs_mj.control.reference import reference_polyline
 
-    ref = scenario.reference
-    curve = ReferenceCurve.from_points(ref.points, degree=ref.degree, speed=ref.speed,
-                                       traverse_time=ref.traverse_time, n_table=8)
-    return curve.polyline(n)
+    return reference_polyline(scenario.reference, n)
 
 
 def _scene_bounds(scenario: Scenario, result: RunResult) -> tuple[np.ndarray, np.ndarray]:
@@ -352,7 +345,7 @@ def _log_scene(rec: rr.RecordingStream, t: rr.TimeColumn, scenario: Scenario, re
         rec.log(f"{base}/footprint", rr.LineStrips2D.from_fields(radii=[0.03], colors=[col], draw_order=[35.0]),
                 static=True)
         rec.send_columns(f"{base}/footprint", indexes=[t],
-                         columns=rr.LineStrips2D.columns(strips=strips_array(footprints(qi))))
+                         columns=rr.LineStrips2D.columns(strips=strips_array(footprints(qi, scenario.vehicle))))
         rec.log(f"{base}/heading", rr.Arrows2D.from_fields(radii=[0.05], colors=[col], draw_order=[36.0]), static=True)
         rec.send_columns(f"{base}/heading", indexes=[t], columns=rr.Arrows2D.columns(
             origins=qi[:, :2], vectors=HEADING_ARROW * np.c_[np.cos(qi[:, 2]), np.sin(qi[:, 2])]))
@@ -469,13 +462,7 @@ def _log_events(rec: rr.RecordingStream, result: RunResult) -> None:
 
 
 def _fmt(v: Any) -> str:
-    if isinstance(v, bool) or v is None:
-        return str(v)
-    if isinstance(v, float):
-        return f"{v:.6g}"
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_fmt(x) for x in v) + "]"
-    return str(v)
+    return "None" if v is None else fmt(v)
 
 
 def _flatten(d: dict[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
@@ -571,8 +558,11 @@ def _log_3d(rec: rr.RecordingStream, t: rr.TimeColumn, scenario: Scenario, resul
             rings = [np.c_[o[0] + rad * np.cos(ang), o[1] + rad * np.sin(ang), np.full(ang.size, 0.005)] for o in oc]
             rec.log(f"world3d/obstacle_rings/{name}", rr.LineStrips3D(rings, radii=[0.03], colors=[_rgba(col)] * m),
                     static=True)
-    tray_c = [0.5 * (TRAY_X[0] + TRAY_X[1]), 0.0, 0.5 * (TRAY_Z[0] + TRAY_Z[1])]
-    tray_h = [0.5 * (TRAY_X[1] - TRAY_X[0]), TRAY_HALF_Y, 0.5 * (TRAY_Z[1] - TRAY_Z[0])]
+    from icvs_mj.plants.mujoco.scene import vehicle_geometry
+
+    g = vehicle_geometry(scenario.vehicle)  # the simulated vehicle, as the scene composer builds it
+    tray_c = [0.5 * (g.tray_x[0] + g.tray_x[1]), 0.0, 0.5 * (g.tray_z[0] + g.tray_z[1])]
+    tray_h = [0.5 * (g.tray_x[1] - g.tray_x[0]), g.tray_half_y, 0.5 * (g.tray_z[1] - g.tray_z[0])]
     wheel_q = _quat_about(0, -np.pi / 2)  # cylinder axis +z -> body +y
     angles = a.get("wheel_angle")
     for i in range(n):
@@ -583,18 +573,18 @@ def _log_3d(rec: rr.RecordingStream, t: rr.TimeColumn, scenario: Scenario, resul
             quaternion=np.ascontiguousarray(np.c_[wxyz[:, 1:4], wxyz[:, 0]])))
         rec.log(f"{base}/tray", rr.Boxes3D(centers=[tray_c], half_sizes=[tray_h], colors=[col], fill_mode="solid",
                                            labels=[icv(i)]), static=True)
-        rec.log(f"{base}/caster", rr.Ellipsoids3D(centers=[CASTER_POS], half_sizes=[[CASTER_RADIUS] * 3],
+        rec.log(f"{base}/caster", rr.Ellipsoids3D(centers=[g.caster_pos], half_sizes=[[g.caster_radius] * 3],
                                                   colors=[_rgba((60, 60, 60))], fill_mode="solid"), static=True)
         rec.log(f"world3d/trails/v{i}", rr.LineStrips3D([np.c_[pose[:, i, :2], np.full(K, 0.01)]], radii=[0.03],
                                                         colors=[_rgba(vehicle_color(i), 160)]), static=True)
-        for side, (name, y) in enumerate((("wheel_left", -WHEEL_Y), ("wheel_right", WHEEL_Y))):
+        for side, (name, y) in enumerate((("wheel_left", -g.half_track), ("wheel_right", g.half_track))):
             # static mount at the hinge, per-sample spin about body +y (the MJCF hinge axis) below it
             rec.log(f"{base}/{name}", rr.Transform3D(translation=[0.0, y, 0.0]), static=True)
             wpath = f"{base}/{name}/spin"
             if angles is not None:
                 rec.send_columns(wpath, indexes=[t], columns=rr.Transform3D.columns(
                     quaternion=_quat_about(1, angles[:, i, side])))
-            rec.log(f"{wpath}/tire", rr.Cylinders3D(lengths=[WHEEL_WIDTH], radii=[WHEEL_RADIUS], quaternions=[wheel_q],
+            rec.log(f"{wpath}/tire", rr.Cylinders3D(lengths=[g.wheel_width], radii=[g.wheel_radius], quaternions=[wheel_q],
                                                     colors=[_rgba((35, 35, 35))], fill_mode="solid"), static=True)
-            rec.log(f"{wpath}/spoke", rr.Boxes3D(half_sizes=[[0.9 * WHEEL_RADIUS, WHEEL_WIDTH / 2 + 0.003, 0.012]],
+            rec.log(f"{wpath}/spoke", rr.Boxes3D(half_sizes=[[0.9 * g.wheel_radius, g.wheel_width / 2 + 0.003, 0.012]],
                                                  colors=[_rgba((235, 235, 235))], fill_mode="solid"), static=True)

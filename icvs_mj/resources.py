@@ -2,13 +2,13 @@
 
 The repository keeps them at its top level (``models/``, ``scenarios/``), where users browse and edit them;
 a built package carries them as the data packages ``icvs_mj.models`` and ``icvs_mj.scenarios`` (see the
-``package-dir`` mapping in ``pyproject.toml``).  An editable install has no such packages, and then the
+``package-dir`` mapping in ``pyproject.toml``), found on the import system's path like any package.  An editable install has no such packages, and then the
 repository's own folders are the ones used.
 """
 
 from __future__ import annotations
 
-import importlib.resources
+import importlib
 from pathlib import Path
 
 from icvs_mj.errors import ScenarioError
@@ -17,10 +17,11 @@ _REPOSITORY = Path(__file__).resolve().parent.parent
 
 
 def _folder(package: str, repo_folder: str) -> Path:
-    try:
-        return Path(str(importlib.resources.files(package)))
+    try:  # a data package without __init__.py is a namespace package: its folder is on its __path__
+        paths = [Path(p) for p in importlib.import_module(package).__path__]
     except ModuleNotFoundError:  # editable install or source checkout: the repository's folder
         return _REPOSITORY / repo_folder
+    return next((p for p in paths if p.is_dir()), paths[0])
 
 
 def models_folder() -> Path:

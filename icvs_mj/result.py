@@ -31,21 +31,16 @@ lateral_slip       (K, N)       MuJoCo only: lateral velocity of the axle midpoi
 
 from __future__ import annotations
 
+import io
 import json
-import math
 import os
-import secrets
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-ARRAY_FIELDS = (
-    "t", "q", "qd", "alpha", "tau", "tau_g1", "tau_g2", "tau_s", "tau_r", "u", "beta", "psi_a", "f",
-    "xi", "d_adj", "d_f", "d_obs", "p_a", "W_beta_cum", "W_d_cum",
-)
-OPTIONAL_ARRAY_FIELDS = ("wheel_slip", "lateral_slip")
+from icvs_mj.output import atomic_write_bytes, atomic_write_text, json_safe
 
 
 @dataclass
@@ -104,17 +99,11 @@ class RunResult:
         """Write ``result.npz`` and ``result.json`` into ``folder`` atomically."""
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
-        tmp = folder / "result.npz.tmp"
-        try:
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, **self.arrays)
-            os.replace(tmp, folder / "result.npz")
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **self.arrays)
+        atomic_write_bytes(folder / "result.npz", buf.getvalue())
         info = {"meta": self.meta, "events": [e.to_dict() for e in self.events]}
-        atomic_write_text(folder / "result.json", json.dumps(json_safe(info), indent=2, allow_nan=False,
-                                                             default=_json_default))
+        atomic_write_text(folder / "result.json", json.dumps(json_safe(info), indent=2, allow_nan=False))
 
     @classmethod
     def load(cls, folder: str | os.PathLike) -> RunResult:
@@ -125,47 +114,3 @@ class RunResult:
         return cls(arrays, info["meta"], [Event.from_dict(e) for e in info["events"]])
 
 
-def json_safe(o: Any) -> Any:
-    """Plain JSON values for strict JSON: non-finite floats (numpy's too) become None, numpy scalars and
-    arrays Python numbers and lists, tuples lists, keys strings; anything else its ``str``."""
-    if isinstance(o, bool) or o is None or isinstance(o, str | int):
-        return o
-    if isinstance(o, float):
-        return o if math.isfinite(o) else None
-    if isinstance(o, np.generic):
-        return json_safe(o.item())
-    if isinstance(o, dict):
-        return {str(k): json_safe(v) for k, v in o.items()}
-    if isinstance(o, list | tuple | np.ndarray):
-        return [json_safe(v) for v in o]
-    return str(o)
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a uniquely named temporary file in the same folder and
-    ``os.replace``, so a reader (or a second process sharing the folder) never sees a partial file."""
-    path = Path(path)
-    # open(..., "xb") rather than mkstemp: the file gets the usual umask permissions, not 0600
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    try:
-        with open(tmp, "xb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """``atomic_write_bytes`` of UTF-8 text."""
-    atomic_write_bytes(path, text.encode("utf-8"))

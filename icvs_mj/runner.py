@@ -9,8 +9,6 @@ atomically (temporary name, then rename).
 
 from __future__ import annotations
 
-import json
-import platform
 import shutil
 import time
 from dataclasses import dataclass
@@ -19,26 +17,15 @@ from typing import Any
 
 from icvs_mj.errors import OutputExistsError
 from icvs_mj.metrics import compute_metrics
+from icvs_mj.output import atomic_write_text, fmt, versions, write_json
 from icvs_mj.plants import get_plant
 from icvs_mj.registry import CONTROLLERS, PLANTS, UnknownNameError
-from icvs_mj.result import RunResult, atomic_write_text, json_safe
+from icvs_mj.result import RunResult
 from icvs_mj.scenario import Scenario
 
 MARKER_FILES = ("metrics.json", "result.npz", "result.json", "run.rrd", "scenario.toml")
 SCENARIO_HEADER = ("# The scenario exactly as this run used it, every field spelled out: `icvs-mj run scenario.toml`\n"
                    "# (with the same --plant and --controller) reproduces the run bit for bit.\n")
-
-
-def versions() -> dict[str, str]:
-    """Versions of what produced a result (recorded in metrics.json)."""
-    import mujoco
-    import numpy
-    import scipy
-
-    from icvs_mj import __version__
-
-    return {"icvs_mj": __version__, "mujoco": mujoco.__version__, "numpy": numpy.__version__,
-            "scipy": scipy.__version__, "python": platform.python_version()}
 
 
 def check_names(plant: str, controller: str | None = None) -> None:
@@ -47,11 +34,6 @@ def check_names(plant: str, controller: str | None = None) -> None:
     for registry, name in ((PLANTS, plant), (CONTROLLERS, controller)):
         if name is not None and name not in registry:
             raise UnknownNameError(registry.unknown(name))
-
-
-def write_json(path: Path, data: Any) -> None:
-    """Strict JSON (no NaN/Infinity: non-finite numbers become null), written atomically."""
-    atomic_write_text(path, json.dumps(json_safe(data), indent=2, allow_nan=False, default=str))
 
 
 def holds_results(folder: Path) -> bool:
@@ -153,15 +135,6 @@ def write_outputs(folder: Path, scenario: Scenario, result: RunResult, metrics: 
 
 def summary_table(metrics: dict[str, Any]) -> str:
     """A short human summary of one run's metrics."""
-    def fmt(v):
-        if v is None:
-            return "n/a"
-        if isinstance(v, float):
-            return f"{v:.6g}"
-        if isinstance(v, list):
-            return "[" + ", ".join(fmt(x) for x in v) + "]"
-        return str(v)
-
     s = metrics.get("safety", {})
     at = metrics.get("min_obstacle_clearance_at") or {}
     pair = metrics.get("min_pair_clearance_pair")

@@ -1021,54 +1021,21 @@ def scenario_hash(s: Scenario) -> str:
 
 
 # ----------------------------------------------------------------------------------------------------------
-# Minimal TOML writer (the scenario tree: tables, arrays of tables, arrays, numbers, strings, booleans)
+# TOML writing (tomli-w, a well-kept writer; tomllib reads it back)
 # ----------------------------------------------------------------------------------------------------------
 
 
 def toml_value(v: Any) -> str:
-    import json
+    """One TOML value as text (``10``, ``2.5``, ``inf``, ``"x"``, ``[1, 2]``): for overrides and templates."""
+    import tomli_w
 
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)
-    if isinstance(v, list | tuple):
+    if isinstance(v, list | tuple):  # one line, unlike tomli-w's arrays
         return "[" + ", ".join(toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {type(v).__name__} as TOML")
-
-
-def _toml_key(k: str) -> str:
-    return k if k.replace("_", "").replace("-", "").isalnum() and k.isascii() else toml_value(k)
-
-
-def _is_table_array(v: Any) -> bool:
-    return isinstance(v, list) and bool(v) and all(isinstance(x, dict) for x in v)
-
-
-def _emit_table(lines: list[str], d: dict[str, Any], path: list[str]) -> None:
-    for k, v in d.items():
-        if not isinstance(v, dict) and not _is_table_array(v):
-            lines.append(f"{_toml_key(k)} = {toml_value(v)}")
-    for k, v in d.items():
-        if isinstance(v, dict):
-            lines += ["", f"[{'.'.join(_toml_key(p) for p in [*path, k])}]"]
-            _emit_table(lines, v, [*path, k])
-        elif _is_table_array(v):
-            for item in v:
-                lines += ["", f"[[{'.'.join(_toml_key(p) for p in [*path, k])}]]"]
-                _emit_table(lines, item, [*path, k])
+    return tomli_w.dumps({"v": v}).strip().removeprefix("v = ")
 
 
 def scenario_to_toml(scenario: Scenario) -> str:
     """The scenario as TOML text that loads back to an equal scenario (``load_scenario``)."""
-    lines: list[str] = []
-    _emit_table(lines, scenario_to_dict(scenario), [])
-    return "\n".join(lines).strip() + "\n"
+    import tomli_w
+
+    return tomli_w.dumps(scenario_to_dict(scenario))

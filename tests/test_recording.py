@@ -363,3 +363,32 @@ def test_stopped_early_results(paper_run, tmp_path, K):
     rrd = Rrd(write_recording(tmp_path / "short.rrd", s, short, None))
     assert rrd.rows("series/beta") == K
     assert rrd.rows("events") == 2 and "info/scenario" in rrd.paths
+
+
+def test_recording_and_figures_draw_the_scenarios_vehicle(tmp_path):
+    """The drawn vehicle is the simulated one: wheels at the scenario's ±ℓ^w with its radius, the caster
+    still on the floor, in the 3-D view; the footprints follow the same outline."""
+    from icvs_mj.plants.mujoco.scene import vehicle_geometry
+
+    s = load_scenario(SCENARIOS / "paper.toml", ["simulation.horizon=0.2", "vehicle.half_track=0.42",
+                                                 "vehicle.wheel_radius=0.1"])
+    r = simulate(s, "mujoco", "lqr")
+    path = tmp_path / "run.rrd"
+    write_recording(path, s, r, compute_metrics(r, s))
+    rrd = Rrd(path)
+    rb = rrd.static["world3d/vehicles/v0/wheel_left"][0].to_record_batch()
+    col = next(name for name in rb.schema.names if name.endswith("translation"))
+    np.testing.assert_allclose(np.asarray(rb.column(col).flatten().flatten().to_numpy()), [0.0, -0.42, 0.0])
+    rb = rrd.static["world3d/vehicles/v0/wheel_left/spin/tire"][0].to_record_batch()
+    radii = next(name for name in rb.schema.names if name.endswith("radii"))
+    assert rb.column(radii).flatten().to_numpy()[0] == pytest.approx(0.1)
+    g = vehicle_geometry(s.vehicle)
+    assert g.caster_pos[2] - g.caster_radius == pytest.approx(-0.1)  # the caster's bottom on the floor
+    np.testing.assert_allclose(footprints(r.q[:, 0], s.vehicle)[:, :4],
+                               np.einsum("kab,jb->kja", _rotations(r.q[:, 0, 2]), g.outline()[[0, 1, 2, 3]])
+                               + r.q[:, 0, None, :2], atol=1e-12)
+
+
+def _rotations(psi):
+    c, s = np.cos(psi), np.sin(psi)
+    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)

@@ -132,6 +132,16 @@ class ReferenceCurve:
         return np.array([self.x1, float(self.y(self.x1))])
 
 
+def reference_polyline(reference, n: int = 400) -> np.ndarray:
+    """The curve of a scenario's ``[reference]`` section as an (n, 2) polyline (for figures and recordings)."""
+    return ReferenceCurve.from_scenario(reference, n_table=8).polyline(n)
+
+
+def reference_end(reference) -> np.ndarray:
+    """Where p_a(t) comes to rest: the curve's last point (x1, y(x1))."""
+    return ReferenceCurve.from_scenario(reference, n_table=8).end_point
+
+
 _GAUSS = np.polynomial.legendre.leggauss(5)
 
 

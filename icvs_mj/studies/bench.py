@@ -47,6 +47,7 @@ from typing import Any
 
 import numpy as np
 
+from icvs_mj.output import fmt
 from icvs_mj.resources import scenario_path
 from icvs_mj.scenario import Scenario, load_scenario, scenario_from_dict, scenario_to_dict
 
@@ -256,11 +257,9 @@ def _spread(values: Sequence[float]) -> list[float] | None:
 
 
 def bench_versions() -> dict[str, str]:
-    import numba
+    from icvs_mj.output import versions
 
-    from icvs_mj.runner import versions
-
-    return {**versions(), "numba": numba.__version__}
+    return versions()
 
 
 def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | None = None,
@@ -413,7 +412,7 @@ def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | No
 
 
 def _num(v: float | None, digits: int = 4) -> str:
-    return "n/a" if v is None or not math.isfinite(v) else f"{v:.{digits}g}"
+    return fmt(v, digits)
 
 
 def _sp(v: Sequence[float] | None, digits: int = 4) -> str:
@@ -489,7 +488,7 @@ def format_table(result: dict[str, Any]) -> str:
 
 def write_bench_json(path: str | Path, result: dict[str, Any]) -> Path:
     """Write the bench result as strict JSON (non-finite -> null), atomically (temporary file + rename)."""
-    from icvs_mj.runner import write_json
+    from icvs_mj.output import write_json
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

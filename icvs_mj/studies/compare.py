@@ -13,7 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from icvs_mj.result import RunResult, atomic_write_text
+from icvs_mj.output import atomic_write_text
+from icvs_mj.result import RunResult
 
 METRIC_KEYS = ("W_beta_mean", "W_d", "min_obstacle_clearance", "min_pair_clearance", "min_obstacle_distance",
                "min_pair_distance", "adjacent_distance_min",
@@ -49,7 +50,8 @@ def compare(scenario, controller: str | None, out: Path, *, force: bool = False,
     import matplotlib.pyplot as plt
 
     from icvs_mj.figures import fig_wheel_slip, plot_adjacent_distances, plot_trajectories, save_figure
-    from icvs_mj.runner import prepare_output, run, write_json
+    from icvs_mj.output import write_json
+    from icvs_mj.runner import prepare_output, run
 
     prepare_output(out, force)
     runs = {p: run(scenario, p, controller, out / p, figures=figures, recording=recording)

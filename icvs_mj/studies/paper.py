@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import csv
 import io
-import math
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -29,8 +28,8 @@ from typing import Any
 import numpy as np
 
 from icvs_mj.errors import ICVSError
+from icvs_mj.output import atomic_write_text, fmt
 from icvs_mj.resources import scenarios_folder
-from icvs_mj.result import atomic_write_text
 
 SCENARIO_DIR = scenarios_folder()  # the bundled scenarios
 EXPERIMENTS = ("fixed", "table4", "scan", "timevarying")
@@ -88,13 +87,7 @@ def _csv(rows: list[dict[str, Any]], columns: Sequence[str]) -> str:
 
 
 def _fmt(v: Any, digits: int = 4) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "n/a"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, float):
-        return f"{v:.{digits}g}" if abs(v) < 1e4 else f"{v:.3e}"
-    return str(v)
+    return fmt(v, digits, words=True)
 
 
 def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
@@ -197,10 +190,10 @@ class PaperReport:
                                  "status": rec.get("status"), "completed": rec.get("completed"),
                                  "W_beta_ctrl_mean": rec.get("W_beta_ctrl_mean"), "model": rec.get("model")}
             out[plant] = table
-            from icvs_mj.runner import write_json
+            from icvs_mj.output import write_json
 
             write_json(self.out / f"table4_{plant}.json", table)
-        from icvs_mj.runner import write_json
+        from icvs_mj.output import write_json
 
         write_json(self.out / "table4.json", out[self.plants[0]])
         self.results["table4"] = out
@@ -249,7 +242,7 @@ class PaperReport:
                             max={"W_d": float(values[imax]), "Kp": kp[imax[0]], "Kd": kd[imax[1]]},
                             monotone_in_Kp=bool(np.all(np.diff(values, axis=0)[np.isfinite(np.diff(values, axis=0))] <= 0)))
             out[plant] = info
-            from icvs_mj.runner import write_json
+            from icvs_mj.output import write_json
 
             write_json(self.out / f"scan_{plant}.json", info)
             text.append(f"### {plant}")
@@ -264,7 +257,7 @@ class PaperReport:
             text.append("")
             text.append(f"![scan {plant}](scan/{plant}/scan.png)")
             text.append("")
-        from icvs_mj.runner import write_json
+        from icvs_mj.output import write_json
 
         write_json(self.out / "scan.json", out)
         self.results["scan"] = out
@@ -352,7 +345,8 @@ def run_paper(out: str | Path, *, plant: str = "both", only: Sequence[str] | Non
               overrides: Sequence[str] = (), executor=None, workers: int | None = None, progress: bool = True,
               force: bool = False) -> dict[str, Any]:
     """Run the selected experiments on the selected plants and write the report into ``out``."""
-    from icvs_mj.runner import prepare_output, versions, write_json
+    from icvs_mj.output import versions, write_json
+    from icvs_mj.runner import prepare_output
     from icvs_mj.studies.sweep import CACHE_DIRNAME, process_pool
 
     if plant not in PLANT_CHOICES:

@@ -43,7 +43,7 @@ import numpy as np
 
 from icvs_mj import source_hash
 from icvs_mj.errors import ICVSError, ScenarioError
-from icvs_mj.result import atomic_write_bytes, atomic_write_text, json_safe
+from icvs_mj.output import atomic_write_bytes, atomic_write_text, fmt, json_safe
 from icvs_mj.scenario import (
     Scenario,
     apply_overrides,
@@ -162,7 +162,7 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
         record = _failed(spec, exc, **where)
     else:
         record = dict(metrics)
-        from icvs_mj.runner import versions
+        from icvs_mj.output import versions
 
         record.update(key=spec.key, label=spec.label, plant=spec.plant, controller=spec.resolved_controller,
                       status="ok" if metrics.get("completed") else "incomplete", versions=versions(), **where)
@@ -541,9 +541,7 @@ def numeric_metrics(record: dict[str, Any], prefix: str = "") -> list[str]:
 
 
 def _fmt(v: Any) -> str:
-    if isinstance(v, float):
-        return f"{v:.6g}"
-    return str(v)
+    return fmt(v) if isinstance(v, float) else str(v)
 
 
 @dataclass

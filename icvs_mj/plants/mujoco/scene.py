@@ -14,6 +14,7 @@ size only sets how much of it is drawn.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -240,6 +241,51 @@ def configure_vehicle(child: mujoco.MjSpec, vehicle) -> None:
             g.pos = [g.pos[0], g.pos[1], g.pos[2] + (r0 - r)]
 
 
+@dataclass(frozen=True)
+class VehicleGeometry:
+    """What figures and recordings draw of a vehicle, read off ``vehicle.xml`` as the composer builds it from
+    a scenario's ``[vehicle]`` (one source: the file, and the scenario's numbers).  Body frame, m."""
+
+    tray_x: tuple[float, float]  # rear, front of the tray
+    tray_half_y: float
+    tray_z: tuple[float, float]  # bottom, top, relative to the axle
+    wheel_radius: float
+    wheel_width: float
+    half_track: float  # u^L's wheel at -y, u^R's at +y
+    caster_pos: tuple[float, float, float]
+    caster_radius: float
+
+    def outline(self) -> np.ndarray:
+        """The tray's corners (4, 2) in the body frame, counter-clockwise from the front right."""
+        (x0, x1), hy = self.tray_x, self.tray_half_y
+        return np.array([[x1, -hy], [x1, hy], [x0, hy], [x0, -hy]])
+
+
+def vehicle_geometry(vehicle=None) -> VehicleGeometry:
+    """The drawn geometry of the vehicle a scenario's ``vehicle`` section builds (None: the file as written)."""
+    key = None if vehicle is None else tuple(float(getattr(vehicle, k)) for k in
+                                             ("mass", "inertia", "com_offset", "wheel_radius", "half_track"))
+    return _vehicle_geometry(key)
+
+
+@functools.lru_cache(maxsize=32)
+def _vehicle_geometry(key) -> VehicleGeometry:
+    from types import SimpleNamespace
+
+    child = mujoco.MjSpec.from_file(str(vehicle_spec_path()))
+    if key is not None:
+        configure_vehicle(child, SimpleNamespace(**dict(zip(("mass", "inertia", "com_offset", "wheel_radius",
+                                                              "half_track"), key, strict=True))))
+    hull, caster = child.geom("hull"), child.geom(CASTER)
+    hx, hy, hz = (float(v) for v in hull.size)
+    cx, cy, cz = (float(v) for v in hull.pos)
+    return VehicleGeometry(tray_x=(cx - hx, cx + hx), tray_half_y=hy, tray_z=(cz - hz, cz + hz),
+                           wheel_radius=float(child.geom(WHEEL_GEOMS[0]).size[0]),
+                           wheel_width=2.0 * float(child.geom("wheel_L_visual").size[1]),
+                           half_track=abs(float(child.body(WHEEL_BODIES[0]).pos[1])),
+                           caster_pos=tuple(float(v) for v in caster.pos), caster_radius=float(caster.size[0]))
+
+
 def nominal_vehicle_model(scenario):
     """The nonholonomic model of the vehicle the controller believes in (``[nominal]``), read the same way as
     the simulated one: off a compiled one-vehicle scene built from it."""
@@ -269,7 +315,7 @@ def write_scene_xml(spec: mujoco.MjSpec, path) -> Path:
         xml = spec.to_xml()
     finally:
         spec.compiler.savecompiled = saved
-    from icvs_mj.result import atomic_write_text
+    from icvs_mj.output import atomic_write_text
 
     atomic_write_text(path, xml)
     return path
