@@ -106,7 +106,7 @@ class ReferenceCurve:
         if speed is None:
             speed = length / float(traverse_time)
         ds = length / n_table
-        xs = arc_length_inverse(coeffs, dcoeffs, x0, x1, np.linspace(0.0, length, n_table + 1))
+        xs = arc_length_inverse(dcoeffs, x0, x1, np.linspace(0.0, length, n_table + 1))
         yp = np.polyval(dcoeffs, xs)
         dxs = 1.0 / np.sqrt(1.0 + yp * yp)
         return cls(coeffs, np.asarray(dcoeffs, dtype=float), x0, x1, length, float(speed), ds, xs, dxs)
@@ -161,7 +161,7 @@ def arc_length(coeffs: np.ndarray, x0: float, x1: float, n_intervals: int = 2000
     return float(np.sum(_segment_lengths(np.polyder(coeffs), edges[:-1], edges[1:])))
 
 
-def arc_length_inverse(coeffs: np.ndarray, dcoeffs: np.ndarray, x0: float, x1: float, s: np.ndarray,
+def arc_length_inverse(dcoeffs: np.ndarray, x0: float, x1: float, s: np.ndarray,
                        n_grid: int = 4096) -> np.ndarray:
     """x(s) for the arc lengths ``s`` measured from x0: cumulative Gauss quadrature on a grid, linear
     interpolation, then Newton steps on S(x) - s = 0 with S'(x) = sqrt(1 + y'²) (vectorised)."""

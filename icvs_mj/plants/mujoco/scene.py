@@ -27,7 +27,6 @@ import numpy as np
 # wheel at y = -l^w that carries u^L (Eq. 68 and docs/paper-readings.md, "Wheel sides").
 CHASSIS = "chassis"
 ROOT_JOINT = "root"
-AXLE_SITE = "axle"
 WHEEL_BODIES = ("wheel_L", "wheel_R")
 WHEEL_JOINTS = ("hinge_L", "hinge_R")
 WHEEL_GEOMS = ("wheel_L_contact", "wheel_R_contact")
@@ -347,7 +346,6 @@ class SceneIndex:
     wheel_dof:      (N, 2) dof addresses of the wheel hinges.
     actuator:       (N, 2) actuator ids of u^L, u^R (also the indices into ``data.ctrl``).
     wheel_geom:     (N, 2) ids of the wheels' contact geoms.
-    axle_site:      (N,) site id of each axle midpoint.
     floor_geom:     geom id of the floor.
     obstacle_geom:  (K,) geom ids of the obstacles, in order.
     """
@@ -361,7 +359,6 @@ class SceneIndex:
     wheel_dof: np.ndarray
     actuator: np.ndarray
     wheel_geom: np.ndarray
-    axle_site: np.ndarray
     floor_geom: int
     obstacle_geom: np.ndarray
 
@@ -379,7 +376,7 @@ class SceneIndex:
             raise ValueError(f"the model holds more than {n} vehicles")
         O = mujoco.mjtObj
         root_qpos, root_dof, chassis, bodies = [], [], [], []
-        wheel_qpos, wheel_dof, actuator, wheel_geom, axle = [], [], [], [], []
+        wheel_qpos, wheel_dof, actuator, wheel_geom = [], [], [], []
         for i in range(n):
             p = vehicle_prefix(i)
             j = _id(model, O.mjOBJ_JOINT, p + ROOT_JOINT)
@@ -395,7 +392,6 @@ class SceneIndex:
             wheel_dof.append([model.jnt_dofadr[h] for h in hinges])
             actuator.append([_id(model, O.mjOBJ_ACTUATOR, p + name) for name in ACTUATORS])
             wheel_geom.append([_id(model, O.mjOBJ_GEOM, p + name) for name in WHEEL_GEOMS])
-            axle.append(_id(model, O.mjOBJ_SITE, p + AXLE_SITE))
         obstacles = []
         while (k := mujoco.mj_name2id(model, O.mjOBJ_GEOM, OBSTACLE.format(len(obstacles)))) >= 0:
             obstacles.append(k)
@@ -409,7 +405,6 @@ class SceneIndex:
             wheel_dof=_frozen(wheel_dof),
             actuator=_frozen(actuator),
             wheel_geom=_frozen(wheel_geom),
-            axle_site=_frozen(axle),
             floor_geom=_id(model, O.mjOBJ_GEOM, FLOOR),
             obstacle_geom=_frozen(obstacles),
         )
