@@ -159,10 +159,14 @@ PLANTS = Registry("plant", {"analytic": "icvs_mj.plants.analytic:AnalyticPlant",
     "mujoco": "contact-driven differential-drive vehicles in MuJoCo"})
 
 #: the stages of the loop (``icvs_mj.pipeline``): each kind of stage by name
-SENSING = Registry("sensing model", {"ideal": "icvs_mj.pipeline.sense:IdealSensing"}, lazy=True,
-                   docs={"ideal": "the controller sees the plant state exactly"})
-COMMUNICATION = Registry("communication model", {"ideal": "icvs_mj.pipeline.communicate:IdealCommunication"},
-                         lazy=True, docs={"ideal": "every vehicle knows every other's state at once"})
+SENSING = Registry("sensing model", {"ideal": "icvs_mj.pipeline.sense:IdealSensing",
+                                     "noisy": "icvs_mj.pipeline.sense:NoisySensing"}, lazy=True,
+                   docs={"ideal": "the controller sees the plant state exactly",
+                         "noisy": "Gaussian noise and bias, sampled and held (MuJoCo)"})
+COMMUNICATION = Registry("communication model", {"ideal": "icvs_mj.pipeline.communicate:IdealCommunication",
+                                                 "delayed": "icvs_mj.pipeline.communicate:DelayedCommunication"},
+                         lazy=True, docs={"ideal": "every vehicle knows every other's state at once",
+                                          "delayed": "V2V delay and packet loss per link (MuJoCo)"})
 FILTERS = Registry("filter", {"none": "icvs_mj.pipeline.filter:PassThrough"}, lazy=True,
                    docs={"none": "τ passes unchanged"})
 

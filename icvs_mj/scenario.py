@@ -214,6 +214,14 @@ class Sensing:
     """The ``sense`` stage: what the controller measures of the plant state (``icvs_mj.pipeline.sense``)."""
 
     model: Annotated[str, SENSING] = "ideal"  # sensing model by name (icvs_mj.registry.SENSING); ideal = exact state
+    position_std: float = 0.0  # m, Gaussian noise on measured x and y (noisy)
+    heading_std: float = 0.0  # rad, Gaussian noise on measured ψ (noisy)
+    velocity_std: float = 0.0  # m/s, Gaussian noise on measured ẋ and ẏ (noisy)
+    yaw_rate_std: float = 0.0  # rad/s, Gaussian noise on measured ψ̇ (noisy)
+    position_bias: tuple[float, float] = (0.0, 0.0)  # m, constant bias on measured (x, y) (noisy)
+    heading_bias: float = 0.0  # rad, constant bias on measured ψ (noisy)
+    sample_period: float = 0.0  # s between measurements, held in between; 0 = every control step (noisy)
+    seed_offset: int = 0  # added to the scenario's seed for the sensing noise
 
 
 @dataclass(frozen=True)
@@ -221,6 +229,9 @@ class Communication:
     """The ``communicate`` stage: what each vehicle knows of the others (``icvs_mj.pipeline.communicate``)."""
 
     model: Annotated[str, COMMUNICATION] = "ideal"  # communication model by name; ideal = instant, lossless V2V
+    delay: float = 0.0  # s, V2V latency, rounded to whole control periods (delayed)
+    loss: float = 0.0  # probability that a message on a link is lost (delayed)
+    seed_offset: int = 0  # added to the scenario's seed for the packet losses
 
 
 @dataclass(frozen=True)
@@ -352,6 +363,9 @@ _BOUNDS: dict[type, dict[str, _Range]] = {
         "envelope_radius": _GT0,
     },
     Obstacle: {"radius": _GT0},
+    Sensing: {name: _GE0 for name in ("position_std", "heading_std", "velocity_std", "yaw_rate_std", "sample_period",
+                                      "seed_offset")},
+    Communication: {"delay": _GE0, "loss": _Range(lo=0.0, hi=1.0, hi_open=True), "seed_offset": _GE0},
     Reference: {"degree": _GE1, "speed": _GT0, "traverse_time": _GT0},
     Spacing: {"value": _GT0, "frequency": _GE0, "rate": _GE0, "error_bound": _GT0},
     APF: {name: _GT0 for name in ("k_a", "k_o", "k_v", "k_v_bar", "d_min", "d_max", "do_min", "do_max")},

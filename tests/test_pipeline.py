@@ -26,6 +26,7 @@ class Staged:
         self.stage = stage
         self.name = stage.name
         self.passthrough = False
+        self.sampled = self.per_receiver = False
         self.calls = 0
 
     def reset(self, n):

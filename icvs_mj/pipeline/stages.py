@@ -69,11 +69,27 @@ class Filter(Protocol):
     def filter(self, t: float, state: SwarmState, command: Command, tau: np.ndarray) -> None: ...
 
 
+class Beliefs(NamedTuple):
+    """What each vehicle knows of the swarm when links are not ideal: q[i], qd[i] (N, 3) is vehicle i's
+    picture (its own row its own measurement, the others the last states it received); shape (N, N, 3)."""
+
+    q: np.ndarray
+    qd: np.ndarray
+
+    @classmethod
+    def zeros(cls, n: int) -> Beliefs:
+        return cls(np.zeros((n, n, 3)), np.zeros((n, n, 3)))
+
+
 class Stage:
-    """Base of the built-in stages: a name and nothing to reset."""
+    """Base of the built-in stages: a name and nothing to reset.  ``sampled = True`` marks a stage with
+    memory or randomness, which only a plant that samples its controller (MuJoCo) can run; a communication
+    stage with ``per_receiver = True`` writes :class:`Beliefs` (one picture per vehicle)."""
 
     name = ""
     passthrough = False
+    sampled = False
+    per_receiver = False
 
     def __init__(self, scenario: Scenario | None = None):
         self.scenario = scenario
@@ -107,6 +123,51 @@ class Pipeline:
         """Stage names, for the result's metadata."""
         return {"sense": self.sense.name, "communicate": self.communicate.name, "control": self.control.name,
                 "filter": self.filter.name}
+
+
+class StageRunner:
+    """Sense → communicate → control → filter at one instant, each through its public method, on arrays owned
+    here: the staged path of both plants.  ``view(q, qd, qc, qdc)`` is what the plant's realization hands the
+    controller for a state (None: the state itself).  With a per-receiver communication stage the controller
+    is evaluated once per vehicle on that vehicle's picture, and vehicle i's command (and ring pair i's ξ, d)
+    is row i of its own evaluation.  The filter and the realization see the vehicles' own measurements."""
+
+    def __init__(self, pipeline: Pipeline, n: int, view=None):
+        self.pipeline = pipeline
+        self.n = n
+        self.view = view
+        self.per_receiver = bool(getattr(pipeline.communicate, "per_receiver", False))
+        self.measured = SwarmState.zeros(n)
+        self.belief = Beliefs.zeros(n) if self.per_receiver else SwarmState.zeros(n)
+        self.qc, self.qdc = np.zeros((n, 3)), np.zeros((n, 3))
+        self.command = pipeline.control.new_command()
+        self._row = pipeline.control.new_command()
+        self.tau = np.zeros((n, 3))
+
+    def _control(self, t: float, q: np.ndarray, qd: np.ndarray, alpha: np.ndarray, out) -> int:
+        if self.view is None:
+            return self.pipeline.control.compute_into(t, q, qd, alpha, out)
+        self.view(q, qd, self.qc, self.qdc)
+        return self.pipeline.control.compute_into(t, self.qc, self.qdc, alpha, out)
+
+    def __call__(self, t: float, state: SwarmState, alpha: np.ndarray) -> int:
+        """Returns the number of ring pairs whose barrier the controller clamped."""
+        p = self.pipeline
+        p.sense.sense(t, state, self.measured)
+        p.communicate.communicate(t, self.measured, self.belief)
+        if not self.per_receiver:
+            clamped = self._control(t, self.belief.q, self.belief.qd, alpha, self.command)
+        else:
+            clamped = 0
+            cmd, row = self.command, self._row
+            for i in range(self.n):
+                clamped = max(clamped, self._control(t, self.belief.q[i], self.belief.qd[i], alpha, row))
+                for name in cmd._fields:
+                    if name not in ("clamped", "buffer"):
+                        getattr(cmd, name)[i] = getattr(row, name)[i]
+            cmd.clamped[0] = clamped
+        p.filter.filter(t, self.measured, self.command, self.tau)
+        return clamped
 
 
 def build_pipeline(scenario: Scenario, control: Controller, *, sense: Sensing | None = None,

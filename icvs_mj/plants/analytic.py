@@ -44,7 +44,8 @@ from icvs_mj.control.model import (
     variation_factors,
 )
 from icvs_mj.control.spacing import SpacingProfile, reference_distance
-from icvs_mj.pipeline.stages import Pipeline, SwarmState, build_pipeline
+from icvs_mj.errors import ScenarioError
+from icvs_mj.pipeline.stages import Pipeline, StageRunner, SwarmState, build_pipeline
 from icvs_mj.plants.base import (
     CommandLog,
     Progress,
@@ -124,25 +125,6 @@ def nonfinite_event(t: float, y: np.ndarray, n: int) -> Event:
         what = part
     return Event(t, "nonfinite", f"the state became non-finite: {what} of vehicle {vehicle} is {y[i]}",
                  vehicle=vehicle, value=None)
-
-
-class StageRunner:
-    """The stages of one pipeline at one instant, through their public methods, on arrays owned here: the
-    staged path of the right-hand side and of the output log."""
-
-    def __init__(self, pipeline: Pipeline, n: int):
-        self.pipeline = pipeline
-        self.measured = SwarmState.zeros(n)
-        self.belief = SwarmState.zeros(n)
-        self.command = pipeline.control.new_command()
-        self.tau = np.zeros((n, 3))
-
-    def __call__(self, t: float, state: SwarmState, alpha: np.ndarray) -> None:
-        p = self.pipeline
-        p.sense.sense(t, state, self.measured)
-        p.communicate.communicate(t, self.measured, self.belief)
-        p.control.compute_into(t, self.belief.q, self.belief.qd, alpha, self.command)
-        p.filter.filter(t, self.belief, self.command, self.tau)
 
 
 class AnalyticPlant:
@@ -293,6 +275,13 @@ class AnalyticPlant:
     def run(self, pipeline: Pipeline | Controller, *, progress: Progress | None = None) -> RunResult:
         """Simulate ``pipeline`` (or a bare controller, run with the scenario's other stages)."""
         pipeline = as_pipeline(self, pipeline)
+        for kind, stage in (("sensing.model", pipeline.sense), ("communication.model", pipeline.communicate),
+                            ("filter.kind", pipeline.filter)):
+            if getattr(stage, "sampled", False):
+                raise ScenarioError(f"{kind} = {stage.name!r} is a sampled-data stage (it has memory or draws "
+                                    "noise at its sample instants); the analytic plant integrates the loop in "
+                                    "continuous time with a variable-step solver and cannot run it: use "
+                                    "--plant mujoco", field=kind, value=stage.name)
         controller = pipeline.control
         s = self.scenario
         sim = s.simulation

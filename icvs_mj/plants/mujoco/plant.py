@@ -50,7 +50,7 @@ from icvs_mj.control.model import Perturbation, disturbance, variation_factors
 from icvs_mj.control.reference import attraction_point
 from icvs_mj.control.spacing import reference_distance
 from icvs_mj.errors import ScenarioError
-from icvs_mj.pipeline.stages import Pipeline, SwarmState, build_pipeline
+from icvs_mj.pipeline.stages import Pipeline, StageRunner, SwarmState, build_pipeline
 from icvs_mj.plants.base import CommandLog, Progress, as_pipeline, assemble, base_meta, budget_event, samples
 from icvs_mj.plants.mujoco.realization import control_point_state, make_realization, realize
 from icvs_mj.plants.mujoco.scene import SceneIndex, build_scene, compile_scene, nominal_vehicle_model
@@ -500,10 +500,10 @@ class MuJoCoPlant:
 
         pipeline.reset(n)
         fused = pipeline.fusable
-        measured, belief = SwarmState.zeros(n), SwarmState.zeros(n)
         state = SwarmState(q, qd)
-        tau = np.zeros((n, 3))  # the applied τ (the filter's output) on the staged path
-        sense, communicate, filt = pipeline.sense, pipeline.communicate, pipeline.filter
+        stages = StageRunner(pipeline, n, view=real.controller_state)
+        tau, own = stages.tau, stages.measured  # the applied τ; the vehicles' own measurements
+        filt = pipeline.filter
 
         nob = len(obst_r)
         qpos, qvel, ctrl, xfrc = d.qpos, d.qvel, d.ctrl, d.xfrc_applied
@@ -513,19 +513,17 @@ class MuJoCoPlant:
         fused_step = entry_point(control_step, t0, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law,
                                  cwork, cmd.buffer, rdata, pert, mon, ls.buffer)
         observe_step = entry_point(observe, qpos, qvel, scene, ls.buffer, nob)
-        finish = entry_point(finish_step, t0, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd.buffer, tau,
-                             belief.q, belief.qd, rdata, pert, mon, ls.buffer)
+        finish = entry_point(finish_step, t0, ctrl, xfrc, body_mass, body_inertia, scene, law, stages.command.buffer,
+                             tau, own.q, own.qd, rdata, pert, mon, ls.buffer)
+        if not fused:
+            cmd = stages.command  # what is logged
 
         def staged_step(t: float) -> int:
             """The same control period as ``control_step``, every stage through its public method."""
             observe_step(qpos, qvel, scene, ls.buffer, nob)
-            sense.sense(t, state, measured)
-            communicate.communicate(t, measured, belief)
-            real.controller_state(belief.q, belief.qd, ls.qc, ls.qdc)
-            clamped = controller.compute_into(t, ls.qc, ls.qdc, ls.alpha, cmd)
-            filt.filter(t, belief, cmd, tau)
-            finish(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd.buffer, tau, belief.q, belief.qd, rdata,
-                   pert, mon, ls.buffer)
+            clamped = stages(t, state, ls.alpha)
+            finish(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd.buffer, tau, own.q, own.qd, rdata, pert,
+                   mon, ls.buffer)
             return clamped
 
         log = CommandLog(K, n, filtered=not filt.passthrough)

@@ -1,0 +1,157 @@
+"""Sensing and communication models do what they say (issue 12's sense and communicate seams)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from conftest import SCENARIOS
+
+from icvs_mj.errors import ScenarioError
+from icvs_mj.pipeline.communicate import DelayedCommunication
+from icvs_mj.pipeline.sense import NoisySensing
+from icvs_mj.pipeline.stages import Beliefs, SwarmState
+from icvs_mj.runner import simulate
+from icvs_mj.scenario import load_scenario
+
+PAPER = SCENARIOS / "paper.toml"
+
+
+def _state(n, rng):
+    return SwarmState(rng.normal(0, 5, (n, 3)), rng.normal(0, 1, (n, 3)))
+
+
+def test_measured_noise_has_the_configured_statistics():
+    s = load_scenario(PAPER, ["sensing.model=noisy", "sensing.position_std=0.05", "sensing.heading_std=0.02",
+                              "sensing.velocity_std=0.1", "sensing.yaw_rate_std=0.03",
+                              "sensing.position_bias=[0.2, -0.1]", "sensing.heading_bias=0.01"])
+    stage = NoisySensing(s)
+    rng = np.random.default_rng(0)
+    state = _state(4, rng)
+    out = SwarmState.zeros(4)
+    K = 20000
+    err = np.empty((K, 4, 6))
+    for k in range(K):
+        stage.sense(k * 1e-3, state, out)
+        err[k] = np.c_[out.q - state.q, out.qd - state.qd]
+    e = err.reshape(-1, 6)
+    bias = np.array([0.2, -0.1, 0.01, 0, 0, 0])
+    std = np.array([0.05, 0.05, 0.02, 0.1, 0.1, 0.03])
+    m = e.shape[0]
+    # the mean within 4 standard errors, the standard deviation within 2 % (m = 80 000 draws per channel)
+    assert np.all(np.abs(e.mean(axis=0) - bias) < 4 * std / np.sqrt(m))
+    np.testing.assert_allclose(e.std(axis=0), std, rtol=0.02)
+    assert abs(np.corrcoef(e[:, 0], e[:, 1])[0, 1]) < 0.02  # independent channels
+
+
+def test_a_sample_period_holds_the_measurement_and_a_reset_repeats_the_draws():
+    s = load_scenario(PAPER, ["sensing.model=noisy", "sensing.position_std=0.1", "sensing.sample_period=0.01"])
+    stage = NoisySensing(s)
+    rng = np.random.default_rng(1)
+    out = SwarmState.zeros(4)
+    seen = []
+    for k in range(50):  # 1 ms control steps, a sample every 10
+        state = _state(4, rng)  # the plant moves on at every step
+        stage.sense(k * 1e-3, state, out)
+        seen.append(out.q.copy())
+        if k % 10 == 0:
+            truth = state.q
+        assert np.abs(out.q - truth).max() < 1.0  # what is held is the noisy sample of that instant
+    seen = np.array(seen)
+    for k in range(50):
+        np.testing.assert_array_equal(seen[k], seen[10 * (k // 10)])
+    assert not np.array_equal(seen[0], seen[10])
+    stage.reset(4)
+    again = SwarmState.zeros(4)
+    rng = np.random.default_rng(1)
+    stage.sense(0.0, _state(4, rng), again)
+    np.testing.assert_array_equal(again.q, seen[0])
+
+
+def _trajectory(k, n=4):
+    """A state that changes at every step, so that a delay shows."""
+    q = np.arange(3 * n, dtype=float).reshape(n, 3) + k
+    return SwarmState(q, -q)
+
+
+def test_a_delayed_neighbour_state_is_the_true_state_delay_seconds_earlier():
+    s = load_scenario(PAPER, ["communication.model=delayed", "communication.delay=0.0125",
+                              "mujoco.control_period=0.0025", "mujoco.timestep=0.0025"])
+    stage = DelayedCommunication(s)
+    assert stage.lag == 5
+    out = Beliefs.zeros(4)
+    for k in range(40):
+        stage.communicate(k * 0.0025, _trajectory(k), out)
+        expected = _trajectory(max(k - 5, 0))
+        for i in range(4):
+            for j in range(4):
+                want = _trajectory(k) if i == j else expected  # one's own state is the current one
+                np.testing.assert_array_equal(out.q[i, j], want.q[j])
+                np.testing.assert_array_equal(out.qd[i, j], want.qd[j])
+
+
+def test_a_lost_packet_keeps_the_last_received_state():
+    s = load_scenario(PAPER, ["communication.model=delayed", "communication.delay=0.002", "communication.loss=0.4"])
+    stage = DelayedCommunication(s)
+    out = Beliefs.zeros(4)
+    previous = None
+    fresh = stale = 0
+    for k in range(400):
+        stage.communicate(k * 1e-3, _trajectory(k), out)
+        if previous is not None and k >= 2:
+            sent = _trajectory(k - 2).q
+            for i in range(4):
+                for j in range(4):
+                    if i == j:
+                        continue
+                    if np.array_equal(out.q[i, j], sent[j]):
+                        fresh += 1
+                    else:  # lost: exactly what i had of j the step before
+                        np.testing.assert_array_equal(out.q[i, j], previous[i, j])
+                        stale += 1
+        previous = out.q.copy()
+    rate = stale / (fresh + stale)
+    assert abs(rate - 0.4) < 0.04, rate
+    stage2 = DelayedCommunication(dataclasses.replace(s, communication=dataclasses.replace(s.communication, loss=0.999999)))
+    out2 = Beliefs.zeros(4)
+    for k in range(100):
+        stage2.communicate(k * 1e-3, _trajectory(k), out2)
+    np.testing.assert_array_equal(out2.q[0, 1], _trajectory(0).q[1])  # nothing arrives: the t = 0 state stays
+
+
+def test_per_vehicle_control_with_perfect_links_is_the_shared_controller_bit_for_bit():
+    """Zero delay and loss: every vehicle's picture is the same, so the per-vehicle evaluations assemble the
+    very command the shared controller computes (this checks the per-receiver control stage)."""
+    base = load_scenario(PAPER, ["simulation.horizon=1.5"])
+    linked = load_scenario(PAPER, ["simulation.horizon=1.5", "communication.model=delayed"])
+    a, b = simulate(base, "mujoco", "arc"), simulate(linked, "mujoco", "arc")
+    for key in ("q", "qd", "u", "tau", "beta", "xi", "d_adj", "alpha"):
+        np.testing.assert_array_equal(a.arrays[key], b.arrays[key], err_msg=key)
+
+
+def test_noise_draws_are_paired_across_controllers_and_change_the_run():
+    s = load_scenario(PAPER, ["simulation.horizon=1", "sensing.model=noisy", "sensing.position_std=0.05"])
+    arc, lqr = simulate(s, "mujoco", "arc"), simulate(s, "mujoco", "lqr")
+    again = simulate(s, "mujoco", "arc")
+    np.testing.assert_array_equal(arc.arrays["q"], again.arrays["q"])  # reproducible
+    clean = simulate(load_scenario(PAPER, ["simulation.horizon=1"]), "mujoco", "arc")
+    assert not np.array_equal(arc.arrays["u"], clean.arrays["u"])
+    s1 = load_scenario(PAPER, ["simulation.horizon=1", "sensing.model=noisy", "sensing.position_std=0.05", "seed=1"])
+    assert not np.array_equal(simulate(s1, "mujoco", "arc").arrays["u"], arc.arrays["u"])
+    assert lqr.meta["stages"]["sense"] == "noisy"
+
+
+@pytest.mark.parametrize("override", ["sensing.model=noisy", "communication.model=delayed"])
+def test_the_analytic_plant_refuses_sampled_stages_by_name(override):
+    s = load_scenario(PAPER, [override, "simulation.horizon=1"])
+    with pytest.raises(ScenarioError, match=f"{override.split('=')[0]} = '{override.split('=')[1]}' is a "
+                                            "sampled-data stage.*--plant mujoco"):
+        simulate(s, "analytic")
+
+
+def test_bad_uncertainty_settings_name_the_field():
+    with pytest.raises(ScenarioError, match="communication.loss: must be in \\[0, 1\\)"):
+        load_scenario(PAPER, ["communication.loss=1.0"])
+    with pytest.raises(ScenarioError, match="sensing.position_std: must be >= 0"):
+        load_scenario(PAPER, ["sensing.position_std=-0.1"])
