@@ -240,8 +240,25 @@ def compute_metrics(result: RunResult, scenario: Scenario) -> dict[str, Any]:
         m["time_wheel_slip_over_10pct_s"] = time_outside(t, np.any(slip > 0.1, axis=(1, 2)))
         m["max_lateral_slip_speed"] = _max(np.abs(a["lateral_slip"]))
         m["barrier_events"] = [e.to_dict() for e in result.events if e.kind == "barrier"]
+    m.update(filter_metrics(result))
     from icvs_mj.checks import evaluate_checks
 
     m["checks"] = [c.to_dict() for c in evaluate_checks(m, scenario)]
     m["checks_passed"] = all(c["verdict"] in (HELD, NOT_APPLICABLE) for c in m["checks"])
     return m
+
+
+def filter_metrics(result: RunResult) -> dict[str, Any]:
+    """A safety filter's activity from its per-call records (``filter_*`` arrays; none without a filter that
+    records): the fraction of calls that changed the command, the largest change max_i ‖τ_i - τ_nom,i‖, the
+    calls whose QP was infeasible (the fallback was applied), and the largest row violation of an applied
+    command."""
+    a = result.arrays
+    if "filter_active" not in a:
+        return {}
+    active = np.asarray(a["filter_active"], dtype=bool)
+    return {"filter_calls": int(active.size),
+            "filter_active_fraction": _f(active.mean()) if active.size else None,
+            "filter_max_correction": _max(a["filter_correction"]) if active.size else None,
+            "filter_infeasible_steps": int(np.count_nonzero(a["filter_infeasible"])),
+            "filter_max_violation": _max(a["filter_violation"]) if active.size else None}

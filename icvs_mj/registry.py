@@ -163,9 +163,22 @@ SENSING = Registry("sensing model", {"ideal": "icvs_mj.pipeline.sense:IdealSensi
                    docs={"ideal": "the controller sees the plant state exactly"})
 COMMUNICATION = Registry("communication model", {"ideal": "icvs_mj.pipeline.communicate:IdealCommunication"},
                          lazy=True, docs={"ideal": "every vehicle knows every other's state at once"})
-FILTERS = Registry("filter", {"none": "icvs_mj.pipeline.filter:PassThrough"}, lazy=True,
-                   docs={"none": "τ passes unchanged"})
+FILTERS = Registry("filter", {"none": "icvs_mj.pipeline.filter:PassThrough",
+                              "cbf": "icvs_mj.pipeline.cbf:CBFFilter"}, lazy=True,
+                   docs={"none": "τ passes unchanged",
+                         "cbf": "exponential-CBF QP: the minimum change of the planar accelerations that keeps every "
+                                "pair, obstacle and ring bound (docs/safety-filter.md)"})
+
+#: ``filter.solver``: the dense QP solver of the ``cbf`` filter (``icvs_mj.pipeline.qp``)
+QP_SOLVERS = Registry("QP solver", {"daqp": "icvs_mj.pipeline.qp:solve_daqp",
+                                    "proxsuite": "icvs_mj.pipeline.qp:solve_proxsuite",
+                                    "osqp": "icvs_mj.pipeline.qp:solve_osqp",
+                                    "clarabel": "icvs_mj.pipeline.qp:solve_clarabel"}, lazy=True, docs={
+    "daqp": "dual active-set, dense (the measured fastest on this problem size)",
+    "proxsuite": "proximal augmented Lagrangian (ProxQP), dense",
+    "osqp": "ADMM, sparse (needs polishing for exact active sets)",
+    "clarabel": "interior point, sparse"})
 
 __all__ = ["Registry", "UnknownNameError", "did_you_mean", "CONTROLLERS", "SPACING_PROFILES", "MODEL_VARIANTS",
            "SOLVERS", "INTEGRATORS", "REALIZATIONS", "SATURATIONS", "DISTURBANCE_KINDS", "PLANTS", "SENSING",
-           "COMMUNICATION", "FILTERS"]
+           "COMMUNICATION", "FILTERS", "QP_SOLVERS"]

@@ -35,6 +35,7 @@ from icvs_mj.registry import (
     INTEGRATORS,
     MODEL_VARIANTS,
     PLANTS,
+    QP_SOLVERS,
     REALIZATIONS,
     SATURATIONS,
     SENSING,
@@ -228,6 +229,17 @@ class Filter:
     """The ``filter`` stage between the controller's τ and its realization (``icvs_mj.pipeline.filter``)."""
 
     kind: Annotated[str, FILTERS] = "none"  # filter by name (icvs_mj.registry.FILTERS); none = τ passes unchanged
+    gain_pair: float = 2.0  # γ, 1/s, of every vehicle pair's exponential CBF ḧ + 2γḣ + γ²h ≥ 0 (cbf)
+    margin_pair: float = 0.05  # m of surface clearance the pair rows keep beyond envelope contact (cbf)
+    gain_obstacle: float = 2.0  # γ, 1/s, of every vehicle-obstacle row (cbf)
+    margin_obstacle: float = 0.05  # m beyond the obstacle safety distance max(apf.do_min, R_o + R_v) (cbf)
+    gain_adjacent: float = 2.0  # γ, 1/s, of the ring rows keeping each d_k in (apf.d_min, apf.d_max) (cbf)
+    margin_adjacent: float = 0.05  # m inside (apf.d_min, apf.d_max) the ring rows keep (cbf)
+    disturbance_bound: float = 0.0  # δ, m/s²: every CBF row holds for any unmodelled acceleration ‖w_i‖ <= δ (cbf)
+    torque_limits: bool = True  # MuJoCo: add |u| <= mujoco.torque_limit per wheel as rows (cbf)
+    slack_weight: float = 1e6  # weight of a CBF row's squared slack in the infeasible fallback (cbf)
+    tolerance: float = 1e-6  # largest row residual a QP solution may have to count as certified (cbf)
+    solver: Annotated[str, QP_SOLVERS] = "daqp"  # the QP solver (icvs_mj.registry.QP_SOLVERS) (cbf)
 
 
 @dataclass(frozen=True)
@@ -380,6 +392,9 @@ _BOUNDS: dict[type, dict[str, _Range]] = {
     },
 }
 
+_BOUNDS[Filter] = {"gain_pair": _GT0, "gain_obstacle": _GT0, "gain_adjacent": _GT0, "margin_pair": _GE0,
+                   "margin_obstacle": _GE0, "margin_adjacent": _GE0, "slack_weight": _GT0, "tolerance": _GT0,
+                   "disturbance_bound": _GE0}
 _BOUNDS[Checks] = {"min_obstacle_clearance": _GE0, "min_pair_clearance": _GE0, "max_wheel_slip_p99": _GT0}
 
 #: How fixed-length rows read, for the "wrong length" message (key: field path without indices).

@@ -13,6 +13,10 @@ writes its output into arrays the plant owns (no allocation per step):
 step, which skips the stage; the staged path calls every stage and gives the same numbers for passthrough
 stages (tests/test_pipeline.py checks both plants bit for bit).  ``reset(n)`` is called before every run,
 so a stage with memory (a sample-and-hold, a delay line) starts afresh.
+
+Two optional methods let a stage depend on the plant and report what it did: ``bind(plant)``, called before
+a run (``Pipeline.bind``), and ``records()`` / ``events()``, read after it (``Pipeline.outputs``; the
+records go into the result's arrays, the events into its events).
 """
 
 from __future__ import annotations
@@ -102,6 +106,29 @@ class Pipeline:
     def reset(self, n: int) -> None:
         for stage in (self.sense, self.communicate, self.filter):
             stage.reset(n)
+
+    def bind(self, plant) -> None:
+        """Hand the plant to every stage that asks for it (an optional ``bind(plant)``): a stage whose meaning
+        depends on how the plant realises τ (a safety filter) reads it there.  Plants call this before a run."""
+        for stage in (self.sense, self.communicate, self.filter):
+            bind = getattr(stage, "bind", None)
+            if callable(bind):
+                bind(plant)
+
+    def outputs(self) -> tuple[dict[str, np.ndarray], list]:
+        """What the stages recorded during the run, from their optional ``records()`` (a dict of arrays, added
+        to the result's arrays) and ``events()`` (a list of :class:`~icvs_mj.result.Event`).  Both plants
+        read this after a run."""
+        arrays: dict[str, np.ndarray] = {}
+        events: list = []
+        for stage in (self.sense, self.communicate, self.filter):
+            records = getattr(stage, "records", None)
+            if callable(records):
+                arrays.update(records())
+            stage_events = getattr(stage, "events", None)
+            if callable(stage_events):
+                events.extend(stage_events())
+        return arrays, events
 
     def describe(self) -> dict[str, str]:
         """Stage names, for the result's metadata."""

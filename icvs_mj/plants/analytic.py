@@ -191,6 +191,7 @@ class AnalyticPlant:
                 return dy
 
             return rhs
+        pipeline.bind(self)
         stages = StageRunner(pipeline, n)
         spacing = self.spacing
         tail = entry_point(plant_rhs, 0.0, y0, n, stages.tau, stages.command.buffer, model, pert, spacing, omega,
@@ -297,6 +298,7 @@ class AnalyticPlant:
         s = self.scenario
         sim = s.simulation
         n = s.n_vehicles
+        pipeline.bind(self)
         pipeline.reset(n)
         start = time.perf_counter()
         t, y, events, status = self.integrate(pipeline, progress)
@@ -313,7 +315,9 @@ class AnalyticPlant:
             stages(float(t[k]), SwarmState(q[k], qd[k]), alpha[k])
             log.store(k, stages.command, stages.tau)
         arrays = assemble(s, controller, t, q, qd, alpha, log.truncate(len(t)), extra=integrals)
-        events += collision_events(s, t, q)
+        stage_arrays, stage_events = pipeline.outputs()  # of the output pass: the stages were reset before it
+        arrays.update(stage_arrays)
+        events += collision_events(s, t, q) + stage_events
         meta = base_meta(s, self.name, pipeline)
         meta.update(completed=status == "completed", status=status, interrupted=status == "interrupted",
                     solver=sim.solver, nfev=int(self.nfev), integration_wall_time_s=wall, t_end=float(t[-1]))

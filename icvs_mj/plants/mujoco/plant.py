@@ -498,6 +498,7 @@ class MuJoCoPlant:
         wslip, lat = np.zeros((n, 2)), np.zeros(n)
         law, cwork, rdata = controller.law, controller.work, real.data
 
+        pipeline.bind(self)
         pipeline.reset(n)
         fused = pipeline.fusable
         measured, belief = SwarmState.zeros(n), SwarmState.zeros(n)
@@ -620,6 +621,9 @@ class MuJoCoPlant:
                           log.truncate(K), u=rec["u"][:K],
                           extra={k: rec[k][:K] for k in ("wheel_slip", "lateral_slip", "chassis_pose", "wheel_angle",
                                                           "W_beta_cum", "W_beta_ctrl_cum", "W_d_cum")})
+        stage_arrays, stage_events = pipeline.outputs()
+        arrays.update(stage_arrays)
+        events += stage_events
         meta = base_meta(s, self.name, pipeline)
         meta.update(completed=bool(completed), interrupted=interrupted, realization=real.name, control_period=dt,
                     physics_steps=int(round(d.time / m.opt.timestep)), loop_wall_time_s=wall,

@@ -1,0 +1,228 @@
+"""The CBF-QP safety filter (issue 14): exact pass-through far from the constraints, certified and
+minimum-norm where it acts (against a second solver), applied equals certified at every step on both plants,
+infeasibility is an event with a finite fallback, and a disturbed run that breaks the paper's bounds without
+the filter keeps them with it."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from conftest import SCENARIOS
+
+from icvs_mj.errors import ScenarioError
+from icvs_mj.metrics import compute_metrics
+from icvs_mj.pipeline.cbf import CBFFilter, random_state
+from icvs_mj.pipeline.stages import SwarmState
+from icvs_mj.plants import get_plant
+from icvs_mj.registry import QP_SOLVERS
+from icvs_mj.runner import simulate
+from icvs_mj.scenario import load_scenario
+
+PAPER = SCENARIOS / "paper.toml"
+TOL = 1e-6  # filter.tolerance, the certificate's residual
+
+
+def command(tau):
+    return type("Cmd", (), {"tau": np.asarray(tau, float)})()
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return load_scenario(PAPER, ["filter.kind=cbf"])
+
+
+@pytest.fixture(scope="module")
+def mujoco_plant(paper):
+    return get_plant("mujoco")(load_scenario(PAPER, ["filter.kind=cbf", "simulation.horizon=1"]))
+
+
+def bound(scenario, plant):
+    f = CBFFilter(scenario)
+    f.bind(plant)
+    f.reset(scenario.n_vehicles)
+    return f
+
+
+def kkt_minimum_norm(rows, x, tol):
+    """x minimises ½‖x‖² over {G x ≤ c}: feasible, and -x is a nonnegative combination of the active rows."""
+    r = rows.residual(x)
+    assert r.max() <= tol
+    active = r > -1e-7
+    if not active.any():
+        assert np.abs(x).max() <= 1e-9
+        return
+    lam, *_ = np.linalg.lstsq(rows.G[active].T, -x, rcond=None)
+    np.testing.assert_allclose(rows.G[active].T @ lam, -x, atol=1e-6 * (1 + np.abs(x).max()))
+    assert lam.min() >= -1e-6 * (1 + np.abs(lam).max())
+
+
+def test_far_from_every_constraint_the_nominal_command_passes_exactly(paper):
+    """At the paper's start (at rest, the obstacles ≥ 8 m away) with gentle commands no row is near active:
+    the output is the nominal τ bit for bit, and the records say so."""
+    f = bound(paper, get_plant("analytic")(paper))
+    state = SwarmState(paper.q0(), np.zeros((4, 3)))
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        tau_nom = rng.uniform(-20, 20, (4, 3))
+        tau = np.full((4, 3), np.nan)
+        f.filter(0.0, state, command(tau_nom), tau)
+        np.testing.assert_array_equal(tau, tau_nom)
+    rec = f.records()
+    assert not rec["filter_active"].any() and not rec["filter_infeasible"].any()
+    assert np.all(rec["filter_correction"] == 0.0)
+
+
+@pytest.mark.parametrize("plant_name", ["analytic", "mujoco"])
+def test_random_states_certified_and_minimum_norm_against_a_second_solver(paper, mujoco_plant, plant_name):
+    """At random states near the start the filtered command satisfies every row (CBF and wheel torque) to the
+    solver tolerance, and its correction equals Clarabel's (interior point) solution of the same QP and the
+    KKT conditions of the minimum-norm problem."""
+    plant = get_plant("analytic")(paper) if plant_name == "analytic" else mujoco_plant
+    f = bound(paper, plant)
+    rng = np.random.default_rng(7)
+    acted = 0
+    for _ in range(60):
+        q, qd, tau_nom = random_state(paper, rng)
+        x, tau, active, infeasible, viol, rows = f.certify(SwarmState(q, qd), tau_nom)
+        if infeasible or not active:
+            continue
+        acted += 1
+        assert viol <= TOL
+        kkt_minimum_norm(rows, x, TOL)
+        x2, ok = QP_SOLVERS["clarabel"](np.eye(x.size), np.zeros(x.size), rows.G, rows.c)
+        assert ok
+        np.testing.assert_allclose(x, x2, atol=1e-5 * (1 + np.abs(x).max()))
+        # the correction acts on the decision variable only: on the analytic plant ψ̈ stays as commanded
+        if plant_name == "analytic":
+            a_nom, _ = f.points.nominal(SwarmState(q, qd), tau_nom)
+            a_new, _ = f.points.nominal(SwarmState(q, qd), tau)
+            np.testing.assert_allclose((a_new - a_nom).ravel(), x, atol=1e-9 * (1 + np.abs(x).max()))
+        else:
+            np.testing.assert_array_equal(tau[:, 2], tau_nom[:, 2])
+    assert acted >= 20  # the test exercised the QP, not only the pass-through
+
+
+def applied_residual(f, state, tau_nominal, tau_applied):
+    """Every row's residual for the applied τ, recomputed from the state (G x - c, x the applied correction)."""
+    rows, _ = f.rows(state, tau_nominal)
+    a_nom, _ = f.points.nominal(state, tau_nominal)
+    a_app, _ = f.points.nominal(state, tau_applied)
+    return rows.residual((a_app - a_nom).ravel())
+
+
+def test_applied_equals_certified_on_the_analytic_plant_step_by_step():
+    # Table 2 ×50 and γ = 1: the filter acts often
+    s = disturbed(50, "filter.kind=cbf", "simulation.horizon=4", "filter.gain_pair=1", "filter.gain_obstacle=1",
+                  "filter.gain_adjacent=1")
+    res = simulate(s, "analytic", "arc")
+    a = res.arrays
+    np.testing.assert_array_equal(a["filter_t"], a["t"])  # one record per output sample
+    changed = np.any(a["tau"] != a["tau_nominal"], axis=(1, 2))
+    np.testing.assert_array_equal(changed, a["filter_active"])
+    assert 0.02 < changed.mean() < 1.0
+    f = bound(s, get_plant("analytic")(s))
+    for k in range(len(a["t"])):
+        state = SwarmState(a["q"][k], a["qd"][k])
+        r = applied_residual(f, state, a["tau_nominal"][k], a["tau"][k])
+        assert r.max() <= TOL, (a["t"][k], r.max())
+        assert a["filter_violation"][k] <= TOL
+        np.testing.assert_allclose(np.max(np.linalg.norm(a["tau"][k] - a["tau_nominal"][k], axis=1)),
+                                   a["filter_correction"][k], rtol=1e-12, atol=1e-12)
+    m = compute_metrics(res, s)
+    assert m["filter_active_fraction"] == pytest.approx(changed.mean())
+    assert m["filter_infeasible_steps"] == 0 and m["filter_max_correction"] > 0
+
+
+def test_applied_equals_certified_on_mujoco_step_by_step():
+    """One record per control step; at every stored sample the applied τ satisfies every row (control points,
+    wheel torques) at the state the plant recorded, and τ_ψ is the controller's."""
+    s = load_scenario(PAPER, ["filter.kind=cbf", "simulation.horizon=3"])
+    p = get_plant("mujoco")(s)
+    res = p.run(p.make_pipeline("arc"))
+    a = res.arrays
+    n_steps = int(round(3.0 / s.mujoco.control_period)) + 1
+    assert a["filter_t"].size == n_steps
+    np.testing.assert_allclose(a["filter_t"][::10][:len(a["t"])], a["t"], atol=1e-9)
+    assert a["filter_active"].any()
+    f = bound(s, p)
+    for k in range(len(a["t"])):
+        step = int(round(a["t"][k] / s.mujoco.control_period))
+        state = SwarmState(a["q"][k], a["qd"][k])
+        r = applied_residual(f, state, a["tau_nominal"][k], a["tau"][k])
+        if not a["filter_infeasible"][step]:
+            assert r.max() <= TOL, (a["t"][k], r.max())
+        assert bool(np.any(a["tau"][k] != a["tau_nominal"][k])) == bool(a["filter_active"][step])
+    np.testing.assert_array_equal(a["tau"][..., 2], a["tau_nominal"][..., 2])
+
+
+def test_infeasibility_is_an_event_with_a_finite_fallback():
+    """A robustness demand no command can meet (4δ > γ²(d̄ - d̲) on every ring pair): every step is
+    infeasible; the run goes on with the least-violation command, finite, and says so once per stretch."""
+    s = load_scenario(PAPER, ["filter.kind=cbf", "simulation.horizon=1", "filter.disturbance_bound=2",
+                              "filter.gain_adjacent=1"])
+    for plant in ("analytic", "mujoco"):
+        res = simulate(s, plant, "lqr")
+        a = res.arrays
+        assert a["filter_infeasible"].all()
+        assert np.all(np.isfinite(a["tau"])) and np.all(np.isfinite(a["filter_violation"]))
+        assert a["filter_violation"].min() > 0  # the violation is measured, not hidden
+        ev = [e for e in res.events if e.kind == "filter_infeasible"]
+        assert len(ev) == 1 and ev[0].time == 0.0 and "fallback" in ev[0].message and ev[0].value > 0
+        m = compute_metrics(res, s)
+        assert m["filter_infeasible_steps"] == a["filter_infeasible"].size
+
+
+def disturbed(scale, *overrides):
+    s = load_scenario(PAPER, list(overrides))
+    u = s.uncertainty
+    amp = tuple(tuple(scale * x for x in row) for row in u.amplitude)
+    return dataclasses.replace(s, uncertainty=dataclasses.replace(u, amplitude=amp))
+
+
+@pytest.mark.slow
+def test_table2_x150_breaks_the_bounds_without_the_filter_and_keeps_them_with_it():
+    """Table 2 disturbances ×150 under LQR: the paper's barrier is broken (d reaches d̄ = 6 at 12.7 s) without
+    a filter.  With the filter, robust to the unmodelled acceleration (δ = 13 m/s² ≥ ‖Ω‖/m plus the yaw
+    moment's coupling) at γ = 4, every clearance and the paper's bounds hold to the horizon; at γ = 3 the
+    robust rows cannot all be met and the run records that infeasibility before anything breaks."""
+    plain = simulate(disturbed(150), "analytic", "lqr")
+    assert any(e.kind == "barrier" for e in plain.events) and not plain.completed
+    gains = ["filter.gain_pair=4", "filter.gain_obstacle=4", "filter.gain_adjacent=4"]
+    s = disturbed(150, "filter.kind=cbf", "filter.disturbance_bound=13", *gains)
+    res = simulate(s, "analytic", "lqr")
+    m = compute_metrics(res, s)
+    assert res.completed and m["filter_infeasible_steps"] == 0
+    assert m["min_pair_clearance"] > 0 and m["min_obstacle_clearance"] > 0
+    assert m["safety"]["adjacent_bounds"] == "held" and m["safety"]["obstacle_safety_distance"] == "held"
+    weak = disturbed(150, "filter.kind=cbf", "filter.disturbance_bound=13",
+                     *(g.replace("=4", "=3") for g in gains), "simulation.horizon=2")
+    res3 = simulate(weak, "analytic", "lqr")
+    assert res3.arrays["filter_infeasible"].any()
+    assert any(e.kind == "filter_infeasible" for e in res3.events)
+
+
+@pytest.mark.parametrize("override, field", [("filter.gain_pair=-1", "filter.gain_pair"),
+                                             ("filter.margin_obstacle=-0.1", "filter.margin_obstacle"),
+                                             ("filter.tolerance=0", "filter.tolerance"),
+                                             ("filter.solver=daqpp", "filter.solver")])
+def test_bad_filter_input_names_field_and_value(override, field):
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(PAPER, [override])
+    msg = str(info.value)
+    assert field in msg and override.split("=")[1] in msg
+    if "solver" in field:
+        assert "did you mean 'daqp'" in msg
+
+
+def test_a_margin_that_leaves_no_room_is_named(paper):
+    s = load_scenario(PAPER, ["filter.kind=cbf", "filter.margin_adjacent=2"])
+    with pytest.raises(ScenarioError, match="filter.margin_adjacent"):
+        bound(s, get_plant("analytic")(s))
+
+
+def test_an_unbound_filter_refuses_to_guess(paper):
+    f = CBFFilter(paper)
+    with pytest.raises(RuntimeError, match="not bound to a plant"):
+        f.filter(0.0, SwarmState(paper.q0(), np.zeros((4, 3))), command(np.zeros((4, 3))), np.zeros((4, 3)))
