@@ -269,9 +269,9 @@ def cmd_bench(args) -> int:
 
 
 def _add_paper(sub):
-    p = sub.add_parser("paper", help="rebuild the paper's section 5 (fixed, table4, scan, timevarying) into a report")
+    p = sub.add_parser("paper", help="rebuild the paper's section 5 (fixed, table4, scan, timevarying, cbf) into a report")
     p.add_argument("--plant", default="both", help="analytic, mujoco or both (default)")
-    p.add_argument("--only", default=None, help="comma list of experiments: fixed, table4, scan, timevarying")
+    p.add_argument("--only", default=None, help="comma list of experiments: fixed, table4, scan, timevarying, cbf")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
                    help="override a field of every scenario, e.g. --set simulation.horizon=10")
     p.add_argument("--out", default="reports/paper", help="output folder (default reports/paper)")

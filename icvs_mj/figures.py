@@ -366,6 +366,47 @@ FIGURES: tuple[tuple[str, Callable[[Scenario, list[RunResult]], tuple[Figure, ob
 SLIP_FIGURE = ("mujoco_wheel_slip.png", fig_wheel_slip)
 
 
+def has_filter(result: RunResult) -> bool:
+    """The result carries a safety filter's records (``filter_*``) and the controller's own τ."""
+    return "filter_active" in result.arrays and "tau_nominal" in result.arrays
+
+
+def fig_filter(scenario: Scenario, results: Results) -> tuple[Figure, np.ndarray]:
+    """Nominal vs filtered command and when the filter acted: per vehicle ‖τ_xy‖ of the controller (dashed)
+    and as applied (solid); below, the correction max_i ‖τ_i - τ_nom,i‖ at every filter call, calls where
+    it acted shaded and infeasible calls (the fallback was applied) marked."""
+    res = [r for r in _as_list(results) if has_filter(r)]
+    fig = _new_figure((9.0, 6.0), hspace=0.35)
+    axes = np.array(fig.subplots(2, 1, sharex=True))
+    for j, r in enumerate(res):
+        a = r.arrays
+        for i in range(r.n_vehicles):
+            axes[0].plot(a["t"], np.linalg.norm(a["tau_nominal"][:, i, :2], axis=-1), "--", lw=0.8,
+                         color=vehicle_color(i))
+            axes[0].plot(a["t"], np.linalg.norm(a["tau"][:, i, :2], axis=-1), "-", lw=1.0, color=vehicle_color(i),
+                         label=f"ICV {i}" if j == 0 else None)
+        ft, act = a["filter_t"], np.asarray(a["filter_active"], bool)
+        axes[1].plot(ft, a["filter_correction"], lw=0.9, color=_result_color(j))
+        if act.any():
+            axes[1].fill_between(ft, 0, 1, where=act, transform=axes[1].get_xaxis_transform(), color="tab:orange",
+                                 alpha=0.15, step="mid", label="filter acted" if j == 0 else None)
+        bad = np.asarray(a["filter_infeasible"], bool)
+        if bad.any():
+            axes[1].plot(ft[bad], a["filter_correction"][bad], "x", ms=4, color="tab:red",
+                         label="infeasible: fallback" if j == 0 else None)
+    axes[0].set_ylabel("‖τ_xy‖ [N]  (dashed: nominal)")
+    axes[1].set_ylabel("correction [N]")
+    axes[1].set_xlabel("t [s]")
+    for ax in axes:
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="upper right", fontsize=8)
+    axes[0].set_title("safety filter: nominal vs applied command")
+    return fig, axes
+
+
+FILTER_FIGURE = ("filter_commands.png", fig_filter)
+
+
 def clipped_legends(fig: Figure) -> list:
     """The legends of ``fig`` that stick out of the figure (after a draw), which a plain save would cut off."""
     box = fig.bbox
@@ -402,9 +443,11 @@ def run_figures(folder: str | os.PathLike, scenario: Scenario, results: Results,
     figures = list(FIGURES)
     if any(has_slip(r) for r in results):
         figures.append(SLIP_FIGURE)
+    if any(has_filter(r) for r in results):
+        figures.append(FILTER_FIGURE)
     if only is not None:
         wanted = set(only)
-        unknown = wanted - {name for name, _ in (*FIGURES, SLIP_FIGURE)}
+        unknown = wanted - {name for name, _ in (*FIGURES, SLIP_FIGURE, FILTER_FIGURE)}
         if unknown:
             raise ValueError(f"unknown figure(s) {sorted(unknown)}; known: {[n for n, _ in FIGURES]}")
         figures = [f for f in figures if f[0] in wanted]

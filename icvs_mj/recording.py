@@ -28,6 +28,8 @@ labels shown to people are 1-based, "ICV 1", as in the paper):
     ``wheel_torque/{left,right}``   u^L, u^R (Eq. 68)                                   Fig. 13
     ``velocity/{x,y}``              ẋ, ẏ                                                 Fig. 14
     ``slip/{left,right,lateral}``   MuJoCo results only
+    ``filter/nominal/{x,y,psi}``     with a filter stage: the controller's τ before the filter
+    ``filter/correction``, ``filter/acted``  ‖τ - τ_nom‖ per vehicle, and whether the filter changed the sample
 ``events``      ``TextLog``: run start/end and ``result.events`` (barrier WARN, failures ERROR)
 ``info/scenario``, ``info/metrics``   ``TextDocument`` (markdown): the scenario as TOML and the metrics
 ``world3d/``    results with ``chassis_pose`` (MuJoCo) only: floor, obstacle cylinders, reference curve,
@@ -201,6 +203,11 @@ def build_blueprint(scenario: Scenario, result: RunResult) -> rrb.Blueprint:
                                                  f"(Fig. {15 + j})")
                        for j, c in enumerate(_COMPONENTS)], name="τ_g2"),
     ]
+    if "tau_nominal" in result.arrays:
+        tabs.append(rrb.Vertical(*[tsv(f"series/filter/nominal/{c}", f"Nominal τ_{_COMPONENT_LABEL[c]} (the "
+                                       "controller's, before the filter)") for c in _COMPONENTS],
+                                 tsv("series/filter/correction", "Filter correction ‖τ - τ_nom‖ per vehicle"),
+                                 tsv("series/filter/acted", "Filter acted (1) at the sample"), name="Filter"))
     if has_slip:
         tabs.append(rrb.Vertical(tsv("series/slip/left", "Left-wheel slip"), tsv("series/slip/right", "Right-wheel slip"),
                                  tsv("series/slip/lateral", "Lateral slip velocity (m/s)"), name="Slip"))
@@ -433,6 +440,13 @@ def _log_series(rec: rr.RecordingStream, t: rr.TimeColumn, scenario: Scenario, r
         _series(rec, "series/slip/right", t, a["wheel_slip"][:, :, 1], per_vehicle)
     if "lateral_slip" in a:
         _series(rec, "series/slip/lateral", t, a["lateral_slip"], per_vehicle)
+    if "tau_nominal" in a:  # a filter stage ran: the controller's τ beside the applied one, and the change
+        for c, j in (("x", 0), ("y", 1), ("psi", 2)):
+            _series(rec, f"series/filter/nominal/{c}", t, a["tau_nominal"][:, :, j], per_vehicle)
+        change = np.linalg.norm(a["tau"] - a["tau_nominal"], axis=-1)
+        _series(rec, "series/filter/correction", t, change, per_vehicle)
+        _series(rec, "series/filter/acted", t, np.any(change > 0, axis=1).astype(float)[:, None],
+                _style(["filter acted"], [(230, 120, 20)]))
 
 
 # ----------------------------------------------------------------------------------------------------------

@@ -226,3 +226,30 @@ def test_an_unbound_filter_refuses_to_guess(paper):
     f = CBFFilter(paper)
     with pytest.raises(RuntimeError, match="not bound to a plant"):
         f.filter(0.0, SwarmState(paper.q0(), np.zeros((4, 3))), command(np.zeros((4, 3))), np.zeros((4, 3)))
+
+
+def test_outputs_show_nominal_and_filtered_commands(tmp_path):
+    """run() writes the filter figure, the filter keys of metrics.json and the recording's filter series."""
+    import json
+
+    from icvs_mj.runner import run
+
+    s = disturbed(50, "filter.kind=cbf", "simulation.horizon=1", "filter.gain_pair=1", "filter.gain_obstacle=1",
+                  "filter.gain_adjacent=1")
+    run(s, "analytic", "lqr", tmp_path / "r", force=True)
+    assert (tmp_path / "r" / "filter_commands.png").stat().st_size > 10_000
+    m = json.loads((tmp_path / "r" / "metrics.json").read_text())
+    assert 0 < m["filter_active_fraction"] <= 1 and m["filter_infeasible_steps"] == 0
+    assert m["filter_calls"] == 101
+
+
+def test_paper_report_has_the_guk_vs_cbf_section(tmp_path):
+    from icvs_mj.cli import main
+
+    out = tmp_path / "rep"
+    assert main(["paper", "--only", "cbf", "--plant", "analytic", "--set", "simulation.horizon=0.3", "--out",
+                 str(out), "--no-progress", "--workers", "1"]) == 0
+    text = (out / "report.md").read_text()
+    assert "## GUK vs CBF-QP" in text
+    rows = (out / "cbf.csv").read_text().strip().splitlines()
+    assert len(rows) == 1 + 3 * 2 * 2  # cases x controllers x (none, cbf) on one plant

@@ -33,7 +33,7 @@ from icvs_mj.resources import scenarios_folder
 from icvs_mj.result import atomic_write_text
 
 SCENARIO_DIR = scenarios_folder()  # the bundled scenarios
-EXPERIMENTS = ("fixed", "table4", "scan", "timevarying")
+EXPERIMENTS = ("fixed", "table4", "scan", "timevarying", "cbf")
 PLANT_CHOICES = {"analytic": ("analytic",), "mujoco": ("mujoco",), "both": ("analytic", "mujoco")}
 
 #: Table 4: method -> (controller, k1, k2, alpha0) and the paper's mean W^β (rad) and reduction (%)
@@ -50,6 +50,8 @@ SCAN_PARAMS = ("control.Kp=5:40:6", "control.Kd=2:30:6")
 #: softened barrier gains for the time-varying runs on MuJoCo (the paper's are also run and reported)
 SOFT_GAINS = ("control.Kp=2", "control.Kd=3")
 TIMEVARYING = ("cosine", "exponential")
+#: the cbf filter on Table 2 x150: robust to the unmodelled acceleration ‖Ω‖/m + the yaw moment's coupling
+CBF_ROBUST = ("filter.gain_pair=4", "filter.gain_obstacle=4", "filter.gain_adjacent=4", "filter.disturbance_bound=13")
 
 
 def _scenario(name: str, overrides: Sequence[str]):
@@ -225,6 +227,58 @@ class PaperReport:
                   r["reduction_pct"], r["paper_reduction_pct"], r["reduction_difference_points"]]
                  for m, r in t.items()]))
             text.append("")
+        self.sections.append("\n".join(text))
+
+    def cbf(self, pool) -> None:
+        """GUK vs CBF-QP: the paper's course and members of the physics-safety family, with and without the
+        ``cbf`` filter, ARC and LQR, on every plant (metrics only: no recordings)."""
+        import dataclasses
+
+        from icvs_mj.pipeline.cbf import ring_scenario
+        from icvs_mj.studies.sweep import RunSpec, run_many
+
+        def scaled(s, k):
+            u = s.uncertainty
+            return dataclasses.replace(s, uncertainty=dataclasses.replace(
+                u, amplitude=tuple(tuple(k * a for a in row) for row in u.amplitude)))
+
+        cases = {"paper": lambda ov: _scenario("paper", ov),
+                 "ring of 8, no disturbance": lambda ov: scaled(ring_scenario(_scenario("paper", ov), 8), 0.0),
+                 "Table 2 x150": lambda ov: scaled(_scenario("paper", ov), 150.0)}
+        robust = {"Table 2 x150": CBF_ROBUST}
+        specs, labels = [], []
+        for case, make in cases.items():
+            for plant in self.plants:
+                for ctrl in ("arc", "lqr"):
+                    for kind in ("none", "cbf"):
+                        ov = list(self.overrides) + [f"filter.kind={kind}"]
+                        if kind == "cbf":
+                            ov += list(robust.get(case, ()))
+                        specs.append(RunSpec(make(ov), plant, ctrl, f"cbf/{case}/{plant}/{ctrl}/{kind}"))
+                        labels.append((case, plant, ctrl, kind))
+        records = run_many(specs, executor=pool, cache_dir=self.cache_dir, progress=self.progress, desc="GUK vs CBF")
+        cols = ["case", "plant", "controller", "filter", "completed", "t_end", "min_pair_clearance",
+                "min_obstacle_clearance", "adjacent_distance_min", "adjacent_distance_max", "W_beta_mean", "W_d",
+                "filter_active_fraction", "filter_max_correction", "filter_infeasible_steps", "run_wall_time_s"]
+        rows = []
+        for (case, plant, ctrl, kind), rec in zip(labels, records, strict=True):
+            rows.append({"case": case, "plant": plant, "controller": ctrl, "filter": kind,
+                         **{c: rec.get(c) for c in cols[4:]},
+                         "events": sorted({e["kind"] for e in rec.get("events", [])})})
+        self.results["cbf"] = rows
+        atomic_write_text(self.out / "cbf.csv", _csv(rows, cols))
+        text = ["## GUK vs CBF-QP", "",
+                "The paper's arctanh barrier bounds adjacent ring distances; obstacles and non-adjacent pairs rest "
+                "on the soft APF. The `cbf` filter (docs/safety-filter.md) changes the controller's planar "
+                "accelerations minimally so that exponential CBFs on every pair, obstacle and ring bound (and, on "
+                "MuJoCo, the wheel-torque limit) hold. Clearances are surface gaps (docs/metrics.md); `active` is "
+                "the fraction of filter calls that changed the command, `infeasible` the calls that fell back to "
+                "the least-violation command. Table 2 x150 runs the filter robust to the unmodelled acceleration ("
+                + ", ".join(f"`{o}`" for o in CBF_ROBUST) + "); the other cases use the defaults.", "",
+                _md_table(["case", "plant", "controller", "filter", "completed", "t_end [s]", "min pair clr [m]",
+                           "min obstacle clr [m]", "adjacent min [m]", "adjacent max [m]", "W^β mean [rad]",
+                           "W̄_d [m]", "active", "max correction [N]", "infeasible", "wall [s]", "events"],
+                          [[r[c] for c in cols] + [", ".join(r["events"]) or "-"] for r in rows]), ""]
         self.sections.append("\n".join(text))
 
     def scan(self, pool) -> None:
