@@ -330,6 +330,42 @@ def cmd_compare(args) -> int:
     return 0 if all(p["passed"] for p in summary["plants"].values()) else 1
 
 
+def _floats(text: str) -> list[float]:
+    return [float(x) for x in text.split(",") if x.strip()]
+
+
+def _add_family(sub):
+    p = sub.add_parser("family", help="run the swarm family of issue 11 (rings of N vehicles on the paper course, "
+                                      "with disturbance, mass variation, friction and obstacle variants) and tabulate")
+    p.add_argument("--n", default="3,5,6,8,12,16", help="ring sizes, comma list (default 3,5,6,8,12,16)")
+    p.add_argument("--disturbance", default="1", help="Table 2 amplitude factors, comma list (default 1)")
+    p.add_argument("--mass-variation", default="0.06", help="Eq. 69 amplitudes, comma list (default 0.06)")
+    p.add_argument("--friction", default="1", help="MuJoCo floor friction values, comma list (default 1)")
+    p.add_argument("--obstacles", default="paper", help="paper, moved, none; comma list (default paper)")
+    p.add_argument("--plant", default="mujoco", help="plants, comma list (default mujoco)")
+    p.add_argument("--controller", default="arc,lqr", help="controllers, comma list (default arc,lqr)")
+    p.add_argument("--horizon", type=float, default=None, help="s (default the scenario's 60 s)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
+                   help="override a field of the base (paper) scenario, e.g. --set mujoco.traction_limit=none")
+    p.set_defaults(func=cmd_family)
+
+
+def cmd_family(args) -> int:
+    from icvs_mj.resources import scenario_path
+    from icvs_mj.scenario import load_scenario
+    from icvs_mj.studies.family import HEADER, members, run_family
+
+    base = load_scenario(scenario_path("paper"), args.overrides)
+    grid = members([int(x) for x in args.n.split(",")], _floats(args.disturbance), _floats(args.friction),
+                   _floats(args.mass_variation), [x.strip() for x in args.obstacles.split(",")])
+    print(HEADER, flush=True)
+    rows = run_family(grid, [x.strip() for x in args.plant.split(",")], [x.strip() for x in args.controller.split(",")],
+                      args.horizon, log=lambda line: print(line, flush=True), base=base)
+    held = sum(r.get("held", False) for r in rows)
+    print(f"{held} of {len(rows)} runs held every bound")
+    return 0 if held == len(rows) else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     from icvs_mj import __version__
 
@@ -344,6 +380,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_paper(sub)
     _add_compare(sub)
     _add_bench(sub)
+    _add_family(sub)
     return parser
 
 

@@ -200,7 +200,9 @@ class MuJoCo:
     motor_no_load_speed: float = 50.0  # rad/s: the motors' driving torque falls to 0 at this wheel speed
     realization: Annotated[str, REALIZATIONS] = "lookahead"  # how τ becomes wheel torques (plants.mujoco.realization)
     lookahead: float = 0.3  # L, m: control point ahead of the axle (lookahead realization)
-    robust_gain_cap: float = 50.0  # cap on ω(αΠ)² the lookahead realization applies (a 1 kHz loop)
+    robust_gain_cap: float = 50.0  # fixed cap on ω(αΠ)² the lookahead realization applies; inf = none
+    sampled_gain_margin: float = math.inf  # lookahead: k_β/P + ω(αΠ)² ≤ margin / control_period (sampled β loop); inf = off
+    traction_utilisation: float = 0.8  # lookahead: fit commands to this fraction ρ of each wheel's friction circle; 0 = off
     heading_offset: float = 0.5  # f0, m/s, regularising ψ^a where |f| -> 0 (lookahead realization)
     saturation: Annotated[str, SATURATIONS] = "yaw_priority"  # wheel-torque limiting
     barrier_clamp: float = 0.99  # |η| at which the lookahead controller's barrier is clamped
@@ -305,6 +307,7 @@ class Scenario:
 
 #: Fields where an infinite value is meaningful ("no cap").  NaN is never accepted.
 _INF_ALLOWED: frozenset[str] = frozenset({"control.robust_gain_cap", "mujoco.robust_gain_cap",
+                                          "mujoco.sampled_gain_margin",
                                           "simulation.wall_time_limit"})
 
 
@@ -373,8 +376,9 @@ _BOUNDS: dict[type, dict[str, _Range]] = {
     Simulation: {name: _GT0 for name in ("horizon", "rtol", "atol", "max_step", "output_dt", "wall_time_limit")},
     MuJoCo: {
         **{name: _GT0 for name in ("timestep", "control_period", "floor_friction", "torque_limit", "lookahead",
-                                   "output_dt", "robust_gain_cap", "motor_no_load_speed")},
+                                   "output_dt", "robust_gain_cap", "motor_no_load_speed", "sampled_gain_margin")},
         "heading_offset": _GE0,
+        "traction_utilisation": _Range(lo=0.0, hi=1.0),
         "settle_time": _GE0,
         "barrier_clamp": _Range(lo=0.0, hi=1.0, lo_open=True, hi_open=True),
     },

@@ -37,6 +37,7 @@ from icvs_mj.control.heading import heading_constraint
 from icvs_mj.control.model import ReducedModel, mass_multiply, mass_solve, velocity_terms
 from icvs_mj.control.reference import ReferenceCurve, ReferenceTable, attraction_point
 from icvs_mj.control.spacing import SpacingProfile, reference_distance
+from icvs_mj.control.traction import shape_demands
 from icvs_mj.registry import CONTROLLERS
 
 
@@ -87,10 +88,11 @@ class ControlLaw(NamedTuple):
     ref_coeffs: np.ndarray
     ref_dcoeffs: np.ndarray
     obstacles: np.ndarray
+    traction: np.ndarray  # ``icvs_mj.control.traction.traction_constants``; empty = no demand shaping (the paper)
 
     @classmethod
     def build(cls, gains: ControlGains, model: ReducedModel, apf: APFGains, spacing: SpacingProfile,
-              reference: ReferenceTable, obstacles: np.ndarray) -> ControlLaw:
+              reference: ReferenceTable, obstacles: np.ndarray, traction: np.ndarray | None = None) -> ControlLaw:
         params = np.zeros(1, dtype=LAW_DTYPE)
         parts = {"gains": gains, "model": model, "apf": apf, "spacing": spacing, "reference": reference}
         for part, value in parts.items():
@@ -99,7 +101,8 @@ class ControlLaw(NamedTuple):
                 if key in LAW_DTYPE.names:
                     params[key] = getattr(value, name)
         return cls(params, reference.xs, reference.dxs, reference.coeffs, reference.dcoeffs,
-                   np.ascontiguousarray(obstacles, dtype=float).reshape(-1, 2))
+                   np.ascontiguousarray(obstacles, dtype=float).reshape(-1, 2),
+                   np.zeros(0) if traction is None else np.ascontiguousarray(traction, dtype=float))
 
     def _part(self, part: str):
         cls = LAW_PARTS[part]
@@ -248,11 +251,19 @@ class ControlWork(NamedTuple):
     mu: np.ndarray  # (N, 2) μ* (Eq. 30)
     h1: np.ndarray  # (N,) h1 (Eq. 28)
     solve: np.ndarray  # (8, N) the cyclic solve's scratch
+    nu_zero: np.ndarray  # (N, 2) zeros: ν = 0 gives the barrier's own part of μ* (demand shaping)
+    nu_safe: np.ndarray  # (N, 2) the safety part of ν (damping, APF repulsion, heading feedback)
+    nu_rest: np.ndarray  # (N, 2) the rest of ν (the attraction)
+    acc_b: np.ndarray  # (N, 2) the barrier's part of the commanded acceleration
+    d_safe: np.ndarray  # (N, 2) ... of the safety part, projected into the barrier's null space
+    d_rest: np.ndarray  # (N, 2) ... of the rest
+    frac: np.ndarray  # (N, 3) the fractions (σ, s1, s2) that fitted (``traction.shape_demands``)
+    cut: np.ndarray  # (1,) vehicles whose barrier part did not fit this evaluation
 
 
 def work_size(n: int) -> int:
     """Length of the flat buffer behind a :class:`ControlWork` for N vehicles (``work_views``' layout)."""
-    return 4 + 32 * n
+    return 5 + 47 * n
 
 
 @njit(cache=True)
@@ -278,11 +289,21 @@ def work_views(buf, n):
     mu, k = take(buf, k, 2 * n)
     h1, k = take(buf, k, n)
     solve, k = take(buf, k, 8 * n)
+    nu_zero, k = take(buf, k, 2 * n)
+    nu_safe, k = take(buf, k, 2 * n)
+    nu_rest, k = take(buf, k, 2 * n)
+    acc_b, k = take(buf, k, 2 * n)
+    d_safe, k = take(buf, k, 2 * n)
+    d_rest, k = take(buf, k, 2 * n)
+    frac, k = take(buf, k, 3 * n)
+    cut, k = take(buf, k, 1)
     if k != buf.shape[0]:
         raise ValueError("control work buffer of the wrong length")
     return ControlWork(pa, pad, fd.reshape((n, 2)), gamma_p.reshape((n, 2)), gamma_psi, psid_a, nu.reshape((n, 2)),
                        cq.reshape((n, 3)), ks, kr, u.reshape((n, 2)), ddot, kappa, xid, dxi, ddxi, edot,
-                       mu.reshape((n, 2)), h1, solve.reshape((8, n)))
+                       mu.reshape((n, 2)), h1, solve.reshape((8, n)), nu_zero.reshape((n, 2)),
+                       nu_safe.reshape((n, 2)), nu_rest.reshape((n, 2)), acc_b.reshape((n, 2)),
+                       d_safe.reshape((n, 2)), d_rest.reshape((n, 2)), frac.reshape((n, 3)), cut)
 
 
 @njit(cache=True, inline="always")
@@ -334,6 +355,7 @@ def control_kernel(t, q, qd, alpha, law, scratch, out_buffer):
     ks_all = work.ks  # heading-acceleration feedback of τ_s per vehicle: M̄⁻¹τ_s = -ks e3
     kr_all = work.kr  # ... and of τ_r (ARC) or τ_L (LQR)
     lat = g.lateral_offset
+    apf_k_a = apf_of(law).k_a
     for i in range(n):
         psi = q[i, 2]
         pa_i, pad_i = desired_heading(f[i, 0], f[i, 1], fd[i, 0], fd[i, 1], psi, qd[i, 2], g.heading_offset)
@@ -377,13 +399,22 @@ def control_kernel(t, q, qd, alpha, law, scratch, out_buffer):
         # ν of Eq. 31: drive the translational velocity toward the guidance vector
         nx = -g.lambda_a * (pd[i, 0] - f[i, 0])
         ny = -g.lambda_a * (pd[i, 1] - f[i, 1])
+        # the rest of ν beside damping, repulsion and the heading feedback: the attraction λ_a f^a
+        rx = g.lambda_a * apf_k_a * (pax - p[i, 0])
+        ry = g.lambda_a * apf_k_a * (pay - p[i, 1])
         if heading_nullspace:
             # keep the paper's ν (on a look-ahead control point it steers the heading toward f) and add the
             # β feedback of τ_s and τ_r / τ_L as the lateral acceleration L ψ̈ that it takes at c = p + L h
-            nx += lat * (ks + kr) * math.sin(psi)
-            ny -= lat * (ks + kr) * math.cos(psi)
+            hx = lat * (ks + kr) * math.sin(psi)
+            hy = -lat * (ks + kr) * math.cos(psi)
+            nx += hx
+            ny += hy
         nu[i, 0] = nx
         nu[i, 1] = ny
+        work.nu_rest[i, 0] = rx
+        work.nu_rest[i, 1] = ry
+        work.nu_safe[i, 0] = nx - rx
+        work.nu_safe[i, 1] = ny - ry
 
     u = work.u
     ddot = work.ddot
@@ -398,6 +429,28 @@ def control_kernel(t, q, qd, alpha, law, scratch, out_buffer):
     h1 = work.h1
     transformed_constraint_input(u, kappa, xi, xid, dxi, ddxi, edot, dfdd, gamma_p, nu, g.Kp, g.Kd,
                                  mu, h1, work.solve)
+    work.cut[0] = 0.0
+    if law.traction.shape[0] > 0:
+        # demand shaping (``traction``): μ* = G⁺w/ξ' + P ν is affine in ν, so the barrier's part (ν = 0) and
+        # the null-space parts of ν's safety and rest parts come from the same solve; the commanded
+        # acceleration Γ_xy + μ is then fitted to what the tires and motors give, barrier first
+        acc_b, d_safe, d_rest = work.acc_b, work.d_safe, work.d_rest
+        work.nu_zero[:, :] = 0.0
+        transformed_constraint_input(u, kappa, xi, xid, dxi, ddxi, edot, dfdd, gamma_p, work.nu_zero, g.Kp, g.Kd,
+                                     acc_b, h1, work.solve)
+        transformed_constraint_input(u, kappa, xi, xid, dxi, ddxi, edot, dfdd, gamma_p, work.nu_safe, g.Kp, g.Kd,
+                                     d_safe, h1, work.solve)
+        transformed_constraint_input(u, kappa, xi, xid, dxi, ddxi, edot, dfdd, gamma_p, work.nu_rest, g.Kp, g.Kd,
+                                     d_rest, h1, work.solve)
+        for i in range(n):
+            for k in range(2):
+                d_safe[i, k] -= acc_b[i, k]
+                d_rest[i, k] -= acc_b[i, k]
+                acc_b[i, k] += gamma_p[i, k]
+        work.cut[0] = shape_demands(q, qd, acc_b, d_safe, d_rest, law.traction, mu, work.frac)
+        for i in range(n):
+            mu[i, 0] -= gamma_p[i, 0]
+            mu[i, 1] -= gamma_p[i, 1]
     for i in range(n):
         psi = q[i, 2]
         g1, g2, g3 = mass_multiply(m, inertia, ell, psi, sg, gamma_p[i, 0], gamma_p[i, 1], work.gamma_psi[i])
@@ -435,14 +488,16 @@ class Controller:
     hands the controller control points c = p + L h instead of axle points) pursues the heading task inside
     the barrier's null space: the β feedback of τ_s and τ_r (or τ_L), a heading acceleration -(k_s + k_r),
     is added to ν as the lateral acceleration -L (k_s + k_r) h⊥ it takes at c.  ``eta_max`` overrides the
-    barrier clamp (see ``barrier``).
+    barrier clamp (see ``barrier``).  ``traction`` (``icvs_mj.control.traction.traction_constants``; not the
+    paper's, set by the ``lookahead`` realization) fits the commanded planar acceleration of every vehicle to
+    what its tires and motors can give, the barrier's part first (``traction.shape_demands``).
     """
 
     #: |η| at which the barrier is clamped (see ``barrier``); 1 - 1e-9 keeps ξ finite (|ξ| ≤ 10.7).
     eta_max = 1.0 - 1e-9
 
     def __init__(self, scenario, controller: str | None = None, *, heading_lateral_offset: float = 0.0,
-                 eta_max: float | None = None):
+                 eta_max: float | None = None, traction: np.ndarray | None = None):
         self.scenario = scenario
         c = scenario.control
         name = controller or c.controller
@@ -458,7 +513,7 @@ class Controller:
             lateral_offset=float(heading_lateral_offset), heading_nullspace=bool(heading_lateral_offset > 0))
         self.law = ControlLaw.build(gains, ReducedModel.of(scenario.nominal_vehicle, scenario.model.variant),
                               APFGains.from_scenario(scenario.apf), SpacingProfile.from_scenario(scenario.spacing),
-                              self.reference.table, np.ascontiguousarray(scenario.obstacle_centers()))
+                              self.reference.table, np.ascontiguousarray(scenario.obstacle_centers()), traction)
         self.work = np.zeros(work_size(self.n))  # the buffer behind a ControlWork (see work_views)
         self.adaptive = name == "arc"
         self._kernel = None  # the compiled entry for compute_into's argument types (see fastcall)

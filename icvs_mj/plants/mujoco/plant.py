@@ -52,8 +52,20 @@ from icvs_mj.control.spacing import reference_distance
 from icvs_mj.errors import ScenarioError
 from icvs_mj.pipeline.stages import Pipeline, SwarmState, build_pipeline
 from icvs_mj.plants.base import CommandLog, Progress, as_pipeline, assemble, base_meta, budget_event, samples
-from icvs_mj.plants.mujoco.realization import control_point_state, make_realization, realize
-from icvs_mj.plants.mujoco.scene import SceneIndex, build_scene, compile_scene, nominal_vehicle_model
+from icvs_mj.plants.mujoco.realization import (
+    control_point_state,
+    make_realization,
+    realize,
+    static_wheel_load,
+)
+from icvs_mj.plants.mujoco.scene import (
+    CASTER,
+    SceneIndex,
+    build_scene,
+    compile_scene,
+    nominal_vehicle_model,
+    vehicle_prefix,
+)
 from icvs_mj.plants.mujoco.vehicle import NonholonomicVehicle
 from icvs_mj.result import Event, RunResult
 from icvs_mj.scenario import Scenario
@@ -434,7 +446,11 @@ class MuJoCoPlant:
         except ValueError as exc:
             raise ScenarioError(f"the nominal vehicle cannot be built: {str(exc).replace('vehicle.', 'nominal.')}",
                                 field="nominal") from None
-        self.realization = make_realization(scenario, self.nominal)
+        caster = self.model.geom(f"{vehicle_prefix(0)}{CASTER}")
+        #: the static normal load of one wheel (N): the caster carries the rest of the weight
+        self.wheel_load = static_wheel_load(self.nominal.mass, self.nominal.com_offset, -float(caster.pos[0]),
+                                            float(np.linalg.norm(self.model.opt.gravity)))
+        self.realization = make_realization(scenario, self.nominal, self.wheel_load)
 
     def make_controller(self, controller: str | None = None) -> Controller:
         """The paper's controller, built from the scenario as this plant's realization configures it."""
@@ -536,6 +552,7 @@ class MuJoCoPlant:
         events: list[Event] = []
         completed = True
         clamp_reported = False
+        traction_reported = False
         k_out = 0
 
         def store(t: float) -> None:  # one output sample of the current control step
@@ -572,6 +589,12 @@ class MuJoCoPlant:
                         events.append(Event(t, "barrier", f"ring pair {pair} left the barrier's bounds "
                                             f"({df - ebar:g}, {df + ebar:g}) m: d = {outside[kk]:.3f} m",
                                             pair=pair, value=float(outside[kk])))
+                if cwork[-1] and not traction_reported:
+                    traction_reported = True
+                    events.append(Event(t, "traction", f"{int(cwork[-1])} vehicle(s) cannot realise the barrier's "
+                                        f"demanded acceleration inside ρ = {mj.traction_utilisation:g} of the friction "
+                                        f"circle (μ = {mj.floor_friction:g}, wheel load {self.wheel_load:.0f} N) and "
+                                        "the motors' envelope: the command is cut to what fits (a physical limit)"))
                 if clamped and not clamp_reported:
                     clamp_reported = True
                     events.append(Event(t, "barrier_clamp", f"{clamped} barrier argument(s) of the controller reached "

@@ -28,8 +28,13 @@ named bundle of choices that sits between the controller and the wheels (chosen 
       bound, the barrier keeps pushing back with bounded strength instead of the ξ'' ~ 1/(1-η²)² blow-up;
     * margins: the axle points stay inside the paper's bounds when the control points stay inside bounds
       tightened by the offset (|d_axle - d_c| ≤ 2L, |d_o,axle - d_o,c| ≤ L): ē - 2L, d̲ + 2L, d̲_o + L;
-    * the robust gain ω(αΠ)² capped at ``mujoco.robust_gain_cap`` (a 1 kHz sampled loop cannot hold an
-      unbounded gain) and ψ^a regularised with ``mujoco.heading_offset`` f0 where |f| → 0;
+    * the robust gain limited by the sampled β loop's stability (``mujoco.sampled_gain_margin``, see
+      :func:`sampled_gain_limit`; optionally also a fixed ``mujoco.robust_gain_cap``) and ψ^a regularised with
+      ``mujoco.heading_offset`` f0 where |f| → 0;
+    * demand shaping (``mujoco.traction_utilisation`` ρ > 0): the controller fits every vehicle's commanded
+      control-point acceleration to ρ times its wheels' friction circles and to the motors' torque-speed
+      envelope, the barrier's part first, then damping and repulsion, then attraction and heading feedback
+      (``icvs_mj.control.traction``); a barrier demand that does not fit is a ``traction`` event;
     * ``accelerations_to_wheels``: c̈ → v̇ = h·c̈ + L ψ̇², ψ̈ = (h⊥·c̈ - v ψ̇)/L → (F, T_z) from the exact
       rigid nonholonomic model (centre of mass behind the axle, wheel spin inertia; ``vehicle``) →
       u = (r/2)(F ± T_z/ℓ^w), then ``saturate`` (yaw moment first, by default).
@@ -44,6 +49,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from icvs_mj.control.traction import traction_constants
 from icvs_mj.errors import ScenarioError
 from icvs_mj.plants.mujoco.vehicle import NonholonomicVehicle
 from icvs_mj.scenario import Scenario
@@ -146,8 +152,10 @@ class Realization:
     offset = 0.0
     yaw_priority = False
 
-    def __init__(self, scenario: Scenario, vehicle: NonholonomicVehicle):
+    def __init__(self, scenario: Scenario, vehicle: NonholonomicVehicle, wheel_load: float | None = None):
         self.scenario = scenario
+        self.vehicle = vehicle
+        self.wheel_load = wheel_load
         self.limit = scenario.mujoco.torque_limit
         self.veh = vehicle_constants(vehicle, scenario.nominal_vehicle.mass)
 
@@ -183,8 +191,8 @@ class LookaheadRealization(Realization):
     name = "lookahead"
     kind = LOOKAHEAD
 
-    def __init__(self, scenario: Scenario, vehicle: NonholonomicVehicle):
-        super().__init__(scenario, vehicle)
+    def __init__(self, scenario: Scenario, vehicle: NonholonomicVehicle, wheel_load: float | None = None):
+        super().__init__(scenario, vehicle, wheel_load)
         mj = scenario.mujoco
         self.offset = L = mj.lookahead
         self.yaw_priority = mj.saturation == "yaw_priority"
@@ -203,14 +211,47 @@ class LookaheadRealization(Realization):
             model=dataclasses.replace(s.model, variant="point"),
             spacing=dataclasses.replace(s.spacing, error_bound=s.spacing.error_bound - 2 * L),
             apf=dataclasses.replace(s.apf, d_min=s.apf.d_min + 2 * L, do_min=s.apf.do_min + L),
-            control=dataclasses.replace(s.control, robust_gain_cap=min(s.control.robust_gain_cap, mj.robust_gain_cap),
+            control=dataclasses.replace(s.control, robust_gain_cap=min(s.control.robust_gain_cap, mj.robust_gain_cap,
+                                                                      sampled_gain_limit(s)),
                                         heading_offset=max(s.control.heading_offset, mj.heading_offset)),
         )
 
     def controller_options(self) -> dict:
-        return {"heading_lateral_offset": self.offset, "eta_max": self.scenario.mujoco.barrier_clamp}
+        opts = {"heading_lateral_offset": self.offset, "eta_max": self.scenario.mujoco.barrier_clamp}
+        mj = self.scenario.mujoco
+        if mj.traction_utilisation > 0:
+            if self.wheel_load is None:
+                raise ScenarioError("mujoco.traction_utilisation > 0 needs the wheels' normal load (a plant-built "
+                                    "realization)", field="mujoco.traction_utilisation", value=mj.traction_utilisation)
+            v = self.vehicle
+            opts["traction"] = traction_constants(
+                v.mass, v.com_offset, v.inertia, v.wheel_radius, v.half_track, v.wheel_spin_inertia, self.wheel_load,
+                mj.floor_friction, mj.traction_utilisation, mj.torque_limit, mj.motor_no_load_speed, self.offset)
+        return opts
 
-def make_realization(scenario: Scenario, vehicle: NonholonomicVehicle):
+
+def sampled_gain_limit(scenario: Scenario) -> float:
+    """The largest robust gain ω(αΠ)² the sampled heading loop holds: ``sampled_gain_margin``/h - k_β/P.
+
+    Under the look-ahead realization τ_s and τ_r ask for the heading acceleration ψ̈ = -k β with
+    k = k_β/P + ω(αΠ)² (as the lateral acceleration L ψ̈ of the control point), and β = ψ̇ + λ_a (ψ - ψ^a), so
+    β̇ = -k β + (terms that do not grow with k).  The command is computed from β_n and held for one control
+    period h, which gives β_{n+1} = (1 - k h) β_n: stable for k h < 2, without a sign change from sample to
+    sample (no chatter, which a friction-limited tire turns into slip) for k h ≤ 1.  The margin (default 1)
+    is that k h; inf switches the limit off.  At 1 kHz with k_β = 18 the limit is 982 (the former fixed cap
+    was 50)."""
+    mj, c = scenario.mujoco, scenario.control
+    if math.isinf(mj.sampled_gain_margin):
+        return math.inf
+    return max(mj.sampled_gain_margin / mj.control_period - c.k_beta / c.P, 0.0)
+
+def static_wheel_load(mass: float, com_offset: float, caster_offset: float, gravity: float) -> float:
+    """The normal load of one wheel at rest: the caster ``caster_offset`` behind the axle and the centre of mass
+    ``com_offset`` behind it share m g by moments, N_wheels = m g (x_caster - ℓ)/x_caster, half each."""
+    return 0.5 * mass * gravity * (caster_offset - com_offset) / caster_offset
+
+
+def make_realization(scenario: Scenario, vehicle: NonholonomicVehicle, wheel_load: float | None = None):
     """The realization ``mujoco.realization`` names (``icvs_mj.registry.REALIZATIONS``) for ``vehicle``, the
     nonholonomic model the controller side believes in."""
     from icvs_mj.registry import REALIZATIONS
@@ -220,4 +261,4 @@ def make_realization(scenario: Scenario, vehicle: NonholonomicVehicle):
         cls = REALIZATIONS[name]
     except KeyError as exc:
         raise ScenarioError(f"mujoco.realization: {exc}", field="mujoco.realization", value=name) from None
-    return cls(scenario, vehicle)
+    return cls(scenario, vehicle, wheel_load)

@@ -1,0 +1,199 @@
+"""The swarm family of issue 11: rings of N vehicles on the paper's course, with its variants, on both plants.
+
+A family member is the paper scenario with
+
+* ``n`` vehicles on a ring whose adjacent (chord) distance is d_f (4 m), centred on the first reference
+  point, headings 0, at rest (:func:`icvs_mj.studies.bench.ring_scenario`'s placement); a ring that would
+  reach into an obstacle's safety distance d̲_o (plus ``OBSTACLE_START_MARGIN``) is moved back along -x
+  until it does not, so the obstacles are always kept;
+* ``obstacles``: ``"paper"`` (Eq. 62), ``"moved"`` (each obstacle moved ``MOVED_OBSTACLE_SHIFT`` m off the
+  line y = 15 towards the curve, alternating up and down as the curve does) or ``"none"``;
+* ``disturbance``: Table 2's amplitudes times this factor, vehicle k taking row k mod 4 (0 = none);
+* ``mass_variation``: Eq. 69's amplitude for mass and inertia (the paper: 0.06);
+* ``friction``: the MuJoCo floor's sliding friction μ.
+
+:func:`run_family` runs every member on the plants and controllers asked and returns one row per run;
+:func:`format_family_table` prints them.  ``icvs-mj family`` is the command line.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
+
+import numpy as np
+
+from icvs_mj.resources import scenario_path
+from icvs_mj.scenario import Obstacle, Scenario, load_scenario, scenario_from_dict, scenario_to_dict
+
+OBSTACLE_START_MARGIN = 1.0  # m beyond d̲_o that every start keeps from every obstacle centre
+MOVED_OBSTACLE_SHIFT = 2.0  # m, the "moved" obstacles' offset off y = 15, towards the curve
+
+OBSTACLE_LAYOUTS = ("paper", "moved", "none")
+
+
+@dataclasses.dataclass(frozen=True)
+class Member:
+    """One family member (see the module docstring)."""
+
+    n: int
+    disturbance: float = 1.0
+    mass_variation: float = 0.06
+    friction: float = 1.0
+    obstacles: str = "paper"
+
+    @property
+    def label(self) -> str:
+        return (f"N={self.n} dist x{self.disturbance:g} mv {self.mass_variation:g} mu {self.friction:g} "
+                f"obst {self.obstacles}")
+
+
+def _obstacles(base: Scenario, layout: str) -> tuple[Obstacle, ...]:
+    if layout not in OBSTACLE_LAYOUTS:
+        raise ValueError(f"obstacles: {layout!r} is none of {OBSTACLE_LAYOUTS}")
+    if layout == "none":
+        return ()
+    if layout == "paper":
+        return base.obstacles
+    pts = np.asarray(base.reference.points, dtype=float)
+    coeffs = np.polyfit(pts[:, 0], pts[:, 1], len(pts) - 1)
+    out = []
+    for o in base.obstacles:
+        towards = math.copysign(1.0, np.polyval(coeffs, o.center[0]) - o.center[1])
+        out.append(dataclasses.replace(o, center=(o.center[0], o.center[1] + towards * MOVED_OBSTACLE_SHIFT)))
+    return tuple(out)
+
+
+def ring_poses(base: Scenario, n: int, obstacles: Sequence[Obstacle]) -> tuple[tuple[float, float, float], ...]:
+    """N poses on a ring of adjacent distance d_f (clockwise from the upper left like Eq. 61, headings 0),
+    centred on the first reference point, moved back along -x (in 0.25 m steps) until every vehicle keeps
+    d̲_o + ``OBSTACLE_START_MARGIN`` from every obstacle centre."""
+    if n < 3:
+        raise ValueError(f"a ring needs at least 3 vehicles, got {n}")
+    df = base.spacing.value
+    r = df / (2.0 * math.sin(math.pi / n))
+    cx, cy = base.reference.points[0]
+    th0 = math.pi / 2 + math.pi / n
+    keep = base.apf.do_min + OBSTACLE_START_MARGIN
+    for shift in np.arange(0.0, 200.0, 0.25):
+        poses = tuple((cx - shift + r * math.cos(th0 - 2 * math.pi * k / n), cy + r * math.sin(th0 - 2 * math.pi * k / n),
+                       0.0) for k in range(n))
+        if all(math.hypot(x - o.center[0], y - o.center[1]) > keep for x, y, _ in poses for o in obstacles):
+            return poses
+    raise ValueError("no ring start clear of the obstacles")  # pragma: no cover - 200 m always clears
+
+
+def family_scenario(member: Member, base: Scenario | None = None, horizon: float | None = None) -> Scenario:
+    """The scenario of ``member`` built on ``base`` (the bundled paper scenario by default)."""
+    base = load_scenario(scenario_path("paper")) if base is None else base
+    obstacles = _obstacles(base, member.obstacles)
+    poses = ring_poses(base, member.n, obstacles)
+    u = base.uncertainty
+    rows = len(u.amplitude)
+    amp = tuple(tuple(member.disturbance * a for a in u.amplitude[k % rows]) for k in range(member.n)) \
+        if member.disturbance and rows else ()
+    kind = tuple(u.kind[k % rows] for k in range(member.n)) if amp else ()
+    sim = base.simulation if horizon is None else dataclasses.replace(base.simulation, horizon=float(horizon))
+    s = dataclasses.replace(
+        base, name=f"family-n{member.n}-d{member.disturbance:g}-m{member.mass_variation:g}-mu{member.friction:g}-"
+                   f"{member.obstacles}",
+        vehicles=dataclasses.replace(base.vehicles, poses=poses, velocities=None),
+        obstacles=obstacles,
+        uncertainty=dataclasses.replace(u, amplitude=amp, kind=kind, mass_variation=member.mass_variation,
+                                        inertia_variation=member.mass_variation),
+        mujoco=dataclasses.replace(base.mujoco, floor_friction=float(member.friction)),
+        simulation=sim, checks=None)
+    return scenario_from_dict(scenario_to_dict(s), f"<family_scenario({member.label})>")
+
+
+def members(ns: Iterable[int], disturbances: Iterable[float] = (1.0,), frictions: Iterable[float] = (1.0,),
+            mass_variations: Iterable[float] = (0.06,), obstacles: Iterable[str] = ("paper",)) -> list[Member]:
+    """The grid of members (N outermost)."""
+    return [Member(n, d, m, mu, o) for n in ns for o in obstacles for d in disturbances for m in mass_variations
+            for mu in frictions]
+
+
+def _stop(result) -> str:
+    stops = [e for e in result.events if e.kind not in ("barrier", "barrier_clamp", "traction")]
+    if not stops:
+        return ""
+    e = stops[0]
+    return f"{e.kind} {e.time:.1f}s" + (f" {tuple(e.pair)}" if e.pair else "")
+
+
+def family_row(member: Member, plant: str, controller: str, horizon: float | None = None,
+               base: Scenario | None = None, overrides: Callable[[Scenario], Scenario] | None = None) -> dict[str, Any]:
+    """Run one member on ``plant`` with ``controller`` and return its row of the family table."""
+    from icvs_mj.metrics import compute_metrics, pair_distances
+    from icvs_mj.runner import simulate
+
+    s = family_scenario(member, base, horizon)
+    if overrides is not None:
+        s = overrides(s)
+    t0 = time.perf_counter()
+    try:
+        result = simulate(s, plant, controller)
+    except Exception as exc:  # a solver failure is a row, not a crash of the table
+        return {"member": member, "plant": plant, "controller": controller, "completed": False,
+                "stop": f"{type(exc).__name__}: {exc}"[:60], "wall_s": time.perf_counter() - t0}
+    m = compute_metrics(result, s)
+    q = result.arrays["q"]
+    pairs = pair_distances(q)
+    row = {"member": member, "plant": plant, "controller": controller, "completed": m["completed"],
+           "t_end": m["t_end"], "stop": _stop(result), "min_obstacle": m["min_obstacle_distance"],
+           "min_pair": float(pairs.min()) if pairs.size else None, "adj_min": m["adjacent_distance_min"],
+           "adj_max": m["adjacent_distance_max"], "slip_p99": m.get("wheel_slip_p99"),
+           "W_beta": m["W_beta_mean"], "W_beta_ctrl": m.get("W_beta_ctrl_mean"),
+           "course": m["course_completed"], "wall_s": time.perf_counter() - t0,
+           "events": [e.kind for e in result.events]}
+    held = (m["completed"] and (row["min_obstacle"] is None or row["min_obstacle"] > s.apf.do_min)
+            and row["min_pair"] > 2 * s.vehicle.envelope_radius
+            and row["adj_min"] > s.apf.d_min and row["adj_max"] < s.apf.d_max)
+    row["held"] = bool(held)
+    return row
+
+
+def run_family(grid: Sequence[Member], plants: Sequence[str] = ("mujoco",), controllers: Sequence[str] = ("arc", "lqr"),
+               horizon: float | None = None, log: Callable[[str], None] | None = None, **kw) -> list[dict[str, Any]]:
+    """Every member on every plant with every controller, one row each (one process, one run at a time)."""
+    rows = []
+    for mem in grid:
+        for plant in plants:
+            for c in controllers:
+                row = family_row(mem, plant, c, horizon, **kw)
+                rows.append(row)
+                if log:
+                    log(format_row(row))
+    return rows
+
+
+def _n(v, fmt="{:.2f}") -> str:
+    return "-" if v is None else fmt.format(v)
+
+
+HEADER = (f"{'N':>3} {'dist':>4} {'mv':>5} {'mu':>4} {'obst':>5} {'plant':>8} {'ctrl':>4} {'done':>4} {'held':>4} "
+          f"{'t_end':>5} {'min_obst':>8} {'min_pair':>8} {'adjacent':>11} {'slip_p99':>8} {'W_b(72)':>8} "
+          f"{'W_b(ctl)':>8} {'wall':>5}  stop")
+
+
+def format_row(r: dict[str, Any]) -> str:
+    m = r["member"]
+    adj = "-" if r.get("adj_min") is None else f"{r['adj_min']:.2f}-{r['adj_max']:.2f}"
+    return (f"{m.n:>3} {m.disturbance:>4g} {m.mass_variation:>5g} {m.friction:>4g} {m.obstacles:>5} {r['plant']:>8} "
+            f"{r['controller']:>4} {'yes' if r['completed'] else 'no':>4} {'yes' if r.get('held') else 'no':>4} "
+            f"{_n(r.get('t_end'), '{:.1f}'):>5} {_n(r.get('min_obstacle')):>8} {_n(r.get('min_pair')):>8} {adj:>11} "
+            f"{_n(r.get('slip_p99'), '{:.4f}'):>8} {_n(r.get('W_beta'), '{:.3f}'):>8} "
+            f"{_n(r.get('W_beta_ctrl'), '{:.3f}'):>8} {r['wall_s']:>5.1f}  {r.get('stop', '')}")
+
+
+def format_family_table(rows: Sequence[dict[str, Any]]) -> str:
+    """The family table: one line per run (``held``: completed with every obstacle centre distance > d̲_o, every
+    pair apart (> 2 R_v) and every adjacent distance inside (d̲, d̄) at every sample)."""
+    return "\n".join([HEADER] + [format_row(r) for r in rows])
+
+
+__all__ = ["Member", "members", "family_scenario", "ring_poses", "family_row", "run_family", "format_family_table",
+           "OBSTACLE_LAYOUTS"]
