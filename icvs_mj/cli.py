@@ -334,6 +334,58 @@ def _floats(text: str) -> list[float]:
     return [float(x) for x in text.split(",") if x.strip()]
 
 
+def _add_study(sub):
+    p = sub.add_parser("study", help="a robustness study: success rates with 95 %% intervals over a grid of "
+                                     "uncertainty settings, ARC vs LQR, paired samples")
+    p.add_argument("spec", help="study spec TOML (see studies/*.toml)")
+    p.add_argument("--out", default=None, help="output folder (default runs/study-<spec>)")
+    p.add_argument("--samples", type=_positive_int, default=None, help="Monte Carlo samples per cell (default: the spec's)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
+                   help="override a scenario field in every run, e.g. --set simulation.horizon=20")
+    p.add_argument("--workers", type=_positive_int, default=None,
+                   help="worker processes (default: every core); ignored with --dask")
+    p.add_argument("--dask", default=None, metavar="ADDRESS", help="run on a dask.distributed scheduler")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-figures", action="store_true", help="do not write envelope.png")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite the study.json/runs.csv/report.md of an earlier study in --out (its run cache is kept)")
+    p.set_defaults(func=cmd_study)
+
+
+def cmd_study(args) -> int:
+    import signal
+
+    from icvs_mj.errors import OutputExistsError
+    from icvs_mj.studies.robustness import load_study, run_study
+    from icvs_mj.studies.sweep import make_executor
+
+    spec = load_study(args.spec, samples=args.samples, overrides=args.overrides)  # every cell checked first
+    out = Path(args.out) if args.out else Path("runs") / f"study-{Path(args.spec).stem}"
+    if out.exists() and not out.is_dir():
+        raise OutputExistsError(f"output path {out} exists and is not a folder")
+    if (out / "study.json").exists() and not args.force:
+        raise OutputExistsError(f"output folder {out} already holds a study; pass --force to overwrite its study.json, "
+                                "runs.csv and report.md (the run cache is kept, so finished runs are not redone) or "
+                                "choose another --out")
+
+    def terminate(signum, frame):  # SIGTERM like Ctrl-C: finished runs stay in the cache
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    executor = make_executor(args.dask) if args.dask else None
+    try:
+        res = run_study(spec, out, executor=executor, workers=args.workers, progress=not args.no_progress,
+                        figures=not args.no_figures)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        if executor is not None:
+            executor.shutdown(wait=False, cancel_futures=True)
+    print((out / "report.md").read_text())
+    print(f"{len(res.runs)} runs: {res.n_simulated} simulated, {len(res.runs) - res.n_simulated} from the cache; "
+          f"outputs in {out}: {', '.join(p.name for p in res.files.values())}")
+    return 0
+
+
 def _add_family(sub):
     p = sub.add_parser("family", help="run the swarm family of issue 11 (rings of N vehicles on the paper course, "
                                       "with disturbance, mass variation, friction and obstacle variants) and tabulate")
@@ -381,6 +433,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_compare(sub)
     _add_bench(sub)
     _add_family(sub)
+    _add_study(sub)
     return parser
 
 

@@ -217,6 +217,8 @@ def compute_metrics(result: RunResult, scenario: Scenario) -> dict[str, Any]:
         "time_outside_apf_bounds_s": time_outside(t, outside_apf),
         "max_active_vehicles": int(activation_count(result, apf.do_max).max()) if t.size else 0,
         "centroid_end_distance": _f(np.linalg.norm(centroid_end - end)),
+        "centroid_lag_end": _f(np.linalg.norm(centroid_end - _last(a["p_a"]))) if "p_a" in a else None,
+        "centroid_lag_max": _max(np.linalg.norm(a["q"][..., :2].mean(axis=1) - a["p_a"], axis=1)) if "p_a" in a else None,
         "course_completed": bool(result.meta.get("completed", False)
                                  and np.linalg.norm(centroid_end - end) < COURSE_END_RADIUS
                                  and not any(e.kind == "collision" for e in result.events)),

@@ -1,0 +1,176 @@
+"""Robustness studies: Wilson intervals, the failure classifier, paired draws, the cache and a killed worker."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+from conftest import SCENARIOS
+
+from icvs_mj.cli import main
+from icvs_mj.errors import ScenarioError
+from icvs_mj.studies import sweep
+from icvs_mj.studies.robustness import (
+    FAILURE_KINDS,
+    cell_scenario,
+    classify,
+    load_study,
+    run_study,
+    wilson,
+)
+
+
+def test_wilson_intervals_against_known_values():
+    # 95 % Wilson score intervals (Wilson 1927; Newcombe 1998, Table I): 8/10, 0/10, 10/10, 81/263
+    np.testing.assert_allclose(wilson(8, 10), (0.4902, 0.9433), atol=5e-5)
+    np.testing.assert_allclose(wilson(0, 10), (0.0, 0.2775), atol=5e-5)
+    np.testing.assert_allclose(wilson(10, 10), (0.7225, 1.0), atol=5e-5)
+    np.testing.assert_allclose(wilson(81, 263), (0.2553, 0.3662), atol=5e-5)
+    assert wilson(0, 0) == (0.0, 1.0)
+
+
+BASE = {"status": "ok", "completed": True, "events": [], "min_obstacle_clearance": 1.0, "min_pair_clearance": 1.5,
+        "adjacent_distance_min": 3.0, "adjacent_distance_max": 5.0, "apf_bounds": (2.0, 6.0),
+        "time_outside_apf_bounds_s": 0.0, "time_wheel_slip_over_10pct_s": 1.1, "centroid_lag_end": 3.0}
+
+
+@pytest.mark.parametrize("change, kind", [
+    ({"status": "failed"}, "numerical"),
+    ({"events": [{"kind": "solver", "message": "BDF failed"}]}, "numerical"),
+    ({"events": [{"kind": "instability", "message": "MuJoCo warning"}]}, "numerical"),
+    ({"events": [{"kind": "budget", "message": "stopped"}], "completed": False}, "budget"),
+    ({"events": [{"kind": "tipped", "message": "vehicle 1 tipped"}], "completed": False}, "tipover"),
+    ({"min_obstacle_clearance": -0.001, "completed": False,
+      "events": [{"kind": "collision", "message": "vehicle 2 touches obstacle 0"}]}, "obstacle_collision"),
+    ({"min_pair_clearance": -0.002, "completed": False,
+      "events": [{"kind": "collision", "message": "vehicles 0 and 4 touch"}]}, "vehicle_collision"),
+    ({"adjacent_distance_max": 6.1, "time_outside_apf_bounds_s": 0.2}, "barrier_break"),
+    ({"time_wheel_slip_over_10pct_s": 3.3}, "traction_loss"),
+    ({"centroid_lag_end": 40.0}, "stall"),
+    ({"events": [{"kind": "diverged", "message": "vehicle 0 diverged"}], "completed": False}, "stall"),
+    ({}, "none"),
+])
+def test_the_classifier_puts_each_constructed_run_in_its_kind(change, kind):
+    assert classify({**BASE, **change}) == kind
+    assert kind in FAILURE_KINDS
+
+
+SPEC = """
+scenario = "{scenario}"
+plants = ["analytic"]
+controllers = ["arc", "lqr"]
+samples = 2
+overrides = ["simulation.horizon=1.5"]
+[axes]
+"control.k_beta" = [10.0, 18.0]
+[random]
+pose_jitter = 0.2
+heading_jitter = 0.05
+"""
+
+
+@pytest.fixture
+def spec_file(tmp_path):
+    path = tmp_path / "study.toml"
+    path.write_text(SPEC.format(scenario=(SCENARIOS / "paper.toml").as_posix()))
+    return path
+
+
+def test_draws_are_paired_across_controllers_cells_and_plants(spec_file):
+    spec = load_study(spec_file)
+    a0, b0 = cell_scenario(spec, spec.cells[0], 0), cell_scenario(spec, spec.cells[1], 0)
+    a1 = cell_scenario(spec, spec.cells[0], 1)
+    assert a0.vehicles.poses == b0.vehicles.poses and a0.seed == b0.seed == 0  # the same draw in every cell
+    assert a0.vehicles.poses != a1.vehicles.poses and a1.seed == 1  # another sample, another draw
+    assert (a0.control.k_beta, b0.control.k_beta) == (10.0, 18.0)
+    assert cell_scenario(spec, spec.cells[0], 0) == a0  # controllers and plants share the scenario object's value
+
+
+def test_a_2x2x2_study_on_two_processes_then_from_the_cache(spec_file, tmp_path):
+    spec = load_study(spec_file)
+    with sweep.process_pool(2) as pool:
+        cold = run_study(spec, tmp_path / "out", executor=pool, progress=False)
+    assert len(cold.runs) == 8 and cold.n_simulated == 8
+    warm = run_study(spec, tmp_path / "out", progress=False)
+    assert warm.n_simulated == 0  # nothing simulated again
+    assert warm.cells == cold.cells
+    study = json.loads((tmp_path / "out" / "study.json").read_text())
+    cell = study["cells"][0]
+    assert set(cell) >= {"axes", "plant", "controller", "n", "successes", "success_rate", "ci_low", "ci_high",
+                         "clearance_p05", "clearance_median", "failures"}
+    assert cell["n"] == 2 and cell["ci_low"] <= cell["success_rate"] <= cell["ci_high"]
+    rows = (tmp_path / "out" / "runs.csv").read_text().splitlines()
+    assert len(rows) == 9 and rows[0].startswith("cell,control.k_beta,sample,plant,controller,seed,status,failure")
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "ARC − LQR, paired by sample" in report and "envelope.png" in report
+    assert (tmp_path / "out" / "envelope.png").is_file()
+
+
+def test_a_study_survives_a_killed_dask_worker(spec_file, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    spec = load_study(spec_file)
+    reference = run_study(spec, tmp_path / "ref", progress=False, figures=False)
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        executor = sweep.make_executor(cluster.scheduler_address)
+        cache = tmp_path / "dask" / sweep.CACHE_DIRNAME
+        killed = []
+
+        def kill_one_worker():  # once the first runs are in, a worker dies (its running run is retried)
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline and not (cache.is_dir() and any(cache.glob("*.json"))):
+                time.sleep(0.05)
+            pids = executor.client.run(os.getpid)  # {worker address: pid}
+            address, pid = next(iter(pids.items()))
+            os.kill(pid, signal.SIGKILL)
+            killed.append(address)
+
+        killer = threading.Thread(target=kill_one_worker)
+        killer.start()
+        try:
+            res = run_study(spec, tmp_path / "dask", executor=executor, progress=False, figures=False)
+        finally:
+            killer.join()
+            executor.shutdown()
+    assert killed
+    assert all(r.get("status") != "failed" for r in res.runs)
+    assert res.cells == reference.cells  # identical results: nothing lost or counted twice
+    assert [r["key"] for r in res.runs] == [r["key"] for r in reference.runs]
+
+
+def test_study_cli_writes_its_outputs_and_refuses_to_clobber(spec_file, tmp_path, capsys):
+    out = tmp_path / "cli"
+    assert main(["study", str(spec_file), "--out", str(out), "--samples", "1", "--no-progress", "--workers", "1"]) == 0
+    assert "Robustness study" in capsys.readouterr().out
+    assert main(["study", str(spec_file), "--out", str(out), "--samples", "1", "--no-progress"]) == 2
+    assert "already holds a study" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("text, message", [
+    ("scenario = 'paper'\nplants = ['mujocco']", "plants\\[0\\]: unknown plant 'mujocco' \\(did you mean 'mujoco'\\?\\)"),
+    ("scenario = 'paper'\nsampels = 3", "sampels: unknown key \\(did you mean 'samples'\\?\\)"),
+    ("scenario = 'paper'\nsamples = 0", "samples: must be a whole number >= 1"),
+    ("scenario = 'paper'\n[axes]\n'control.kbeta' = [1.0]", "control.kbeta = 1: .*unknown key control.kbeta "
+                                                            "\\(did you mean 'control.k_beta'\\?\\)"),
+    ("scenario = 'paper'\n[random]\npose_jiter = 0.1", "random.pose_jiter: unknown key"),
+])
+def test_bad_study_specs_name_the_field(tmp_path, text, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError, match=message):
+        load_study(path)
+
+
+def test_shipped_study_specs_load():
+    from pathlib import Path
+
+    specs = sorted((Path(__file__).resolve().parents[1] / "studies").glob("*.toml"))
+    assert {p.stem for p in specs} >= {"delay", "noise", "slip", "mismatch"}
+    for p in specs:
+        spec = load_study(p)
+        assert spec.cells and spec.samples >= 1
