@@ -70,6 +70,19 @@ class Vehicle:
     wheel_radius: float = 0.08  # r, m
     half_track: float = 0.35  # ℓ^w, m, wheel to centreline
     envelope_radius: float = 0.75  # R_v, m, Eq. 4: radius about the axle midpoint enclosing the body
+    payload_mass: float = 0.0  # kg, a point mass carried on top of the above (m, Ī, ℓ are without it)
+    payload_position: tuple[float, float, float] = (0.0, 0.0, 0.1)  # m, where it sits: x forward of the axle, y left, z up
+
+    def planar_inertia(self) -> tuple[float, float, float]:
+        """(m, Ī, ℓ) of the whole vehicle with its payload: the numbers the reduced model (Eqs. 65-67) takes.
+        A payload at (x_p, y_p) adds m_p, moves the centre of mass to -(ℓ m - m_p x_p)/(m + m_p) and adds
+        m_p (x_p² + y_p²) to the yaw inertia about the axle midpoint (y_p must be 0: the reduced model has no
+        lateral centre-of-mass offset)."""
+        if self.payload_mass == 0.0:
+            return self.mass, self.inertia, self.com_offset
+        mp, (xp, yp, _) = self.payload_mass, self.payload_position
+        m = self.mass + mp
+        return m, self.inertia + mp * (xp * xp + yp * yp), (self.com_offset * self.mass - mp * xp) / m
 
 
 @dataclass(frozen=True)
@@ -370,6 +383,7 @@ _UNIT = _Range(lo=0.0, hi=1.0, hi_open=True)
 _BOUNDS: dict[type, dict[str, _Range]] = {
     Scenario: {"seed": _GE0},
     Vehicle: {
+        "payload_mass": _GE0,
         "mass": _GT0,
         "inertia": _GT0,
         "com_offset": _GE0,
@@ -683,6 +697,10 @@ def _check_sections(s: Scenario, source: str) -> None:
 
     # Vehicle: the reduced mass matrix [[m, 0, ±mℓ s], [0, m, ∓mℓ c], [.., .., I]] is positive definite
     # iff I > m ℓ^2 (Ī is about the reference point, so the central inertia is Ī - m ℓ^2 > 0).
+    if s.nominal is not None and s.nominal.payload_mass > 0 and s.nominal.payload_position[1] != 0:
+        raise _err(source, "nominal.payload_position", "the controller's reduced model (Eqs. 65-67) has no lateral "
+                   "centre-of-mass offset: the nominal payload must sit on the centreline (y = 0)",
+                   s.nominal.payload_position)
     for section, v in (("vehicle", s.vehicle), ("nominal", s.nominal)):
         if v is not None and not v.inertia > v.mass * v.com_offset * v.com_offset:
             raise _err(

@@ -155,3 +155,62 @@ def test_bad_uncertainty_settings_name_the_field():
         load_scenario(PAPER, ["communication.loss=1.0"])
     with pytest.raises(ScenarioError, match="sensing.position_std: must be >= 0"):
         load_scenario(PAPER, ["sensing.position_std=-0.1"])
+
+
+def test_a_payload_is_in_the_mujoco_vehicle_and_in_the_reduced_model():
+    """MuJoCo welds the payload to the chassis: the mass matrix on the chassis dofs is the rigid reduced model
+    of the whole vehicle's (m, Ī, ℓ); the analytic plant takes the same numbers, and refuses a lateral offset."""
+    import mujoco
+
+    from icvs_mj.control.model import ReducedModel
+    from icvs_mj.plants.analytic import AnalyticPlant
+    from icvs_mj.plants.mujoco.plant import MuJoCoPlant
+
+    s = load_scenario(PAPER, ["vehicle.payload_mass=12", "vehicle.payload_position=[-0.25, 0.0, 0.1]"])
+    m, inertia, ell = s.vehicle.planar_inertia()
+    assert m == 62.0 and inertia == pytest.approx(12.5 + 12 * 0.0625) and ell == pytest.approx((15 + 3) / 62)
+    plant = MuJoCoPlant(s)
+    data = mujoco.MjData(plant.model)
+    psi = 0.8
+    qa = plant.index.root_qpos[0]
+    data.qpos[qa + 3:qa + 7] = [np.cos(psi / 2), 0, 0, np.sin(psi / 2)]
+    mujoco.mj_forward(plant.model, data)
+    M = np.zeros((plant.model.nv, plant.model.nv))
+    mujoco.mj_fullM(plant.model, data, M)
+    idx = plant.index.planar_dof[0]
+    sn, c = np.sin(psi), np.cos(psi)
+    rigid = np.array([[m, 0, m * ell * sn], [0, m, -m * ell * c], [m * ell * sn, -m * ell * c, inertia]])
+    np.testing.assert_allclose(M[np.ix_(idx, idx)], rigid, atol=1e-9 * inertia)
+    assert AnalyticPlant(s).model == ReducedModel.of(s.vehicle, "paper") == ReducedModel(m, inertia, ell, 1.0, 1.0)
+    lateral = load_scenario(PAPER, ["vehicle.payload_mass=12", "vehicle.payload_position=[-0.25, 0.1, 0.1]"])
+    MuJoCoPlant(lateral)  # MuJoCo carries it
+    with pytest.raises(ScenarioError, match="vehicle.payload_position: a payload off the centreline"):
+        AnalyticPlant(lateral)
+
+
+def test_a_nominal_model_that_differs_changes_the_analytic_response_as_the_model_predicts():
+    """With [nominal] ≠ [vehicle] the controller computes τ on its nominal model and the plant moves by the
+    true one: the right-hand side is M_true⁻¹(τ(nominal) + Ω − C_true q̇)."""
+    from icvs_mj.plants.analytic import AnalyticPlant
+
+    s = load_scenario(PAPER, ["nominal.mass=50", "nominal.inertia=12.5", "nominal.com_offset=0.3",
+                              "vehicle.mass=58", "vehicle.inertia=14.0", "uncertainty.mass_variation=0",
+                              "uncertainty.inertia_variation=0", "uncertainty.amplitude=[]", "uncertainty.kind=[]"])
+    plant = AnalyticPlant(s)
+    ctrl = plant.make_controller("arc")
+    rng = np.random.default_rng(4)
+    q = s.q0() + np.c_[rng.normal(0, 0.05, (4, 2)), rng.normal(0, 0.2, 4)]
+    qd = rng.normal(0, 0.5, (4, 3))
+    alpha = np.full(4, 1.3)
+    y = np.concatenate([q.ravel(), qd.ravel(), alpha, np.zeros(8)])
+    dy = plant.rhs_function(plant.make_pipeline(ctrl))(0.7, y)
+    tau = ctrl(0.7, q, qd, alpha).tau
+    m, inertia, ell = 58.0, 14.0, 0.3
+    for i in range(4):
+        sn, c = np.sin(q[i, 2]), np.cos(q[i, 2])
+        M = np.array([[m, 0, m * ell * sn], [0, m, m * ell * c], [m * ell * sn, m * ell * c, inertia]])  # Eq. 65
+        Y = m * (qd[i, 0] * c + qd[i, 1] * sn) * qd[i, 2]
+        Cq = np.array([m * ell * qd[i, 2] ** 2 * c - sn * Y, m * ell * qd[i, 2] ** 2 * sn + c * Y, -ell * Y])
+        np.testing.assert_allclose(dy[12 + 3 * i:15 + 3 * i], np.linalg.solve(M, tau[i] - Cq), rtol=1e-10, atol=1e-12)
+    nominal_plant = AnalyticPlant(dataclasses.replace(s, vehicle=s.nominal))
+    assert not np.allclose(nominal_plant.rhs_function(nominal_plant.make_pipeline(ctrl))(0.7, y)[12:24], dy[12:24])

@@ -37,9 +37,12 @@ class ReducedModel(NamedTuple):
 
     @classmethod
     def of(cls, vehicle, variant: str) -> ReducedModel:
-        """The model of a scenario's ``[vehicle]`` (or ``[nominal]``) section in the named variant."""
+        """The model of a scenario's ``[vehicle]`` (or ``[nominal]``) section, payload included, in the named
+        variant."""
         sign23, coupling = MODEL_VARIANTS[variant]
-        return cls(float(vehicle.mass), float(vehicle.inertia), float(vehicle.com_offset), sign23, coupling)
+        m, inertia, ell = vehicle.planar_inertia() if hasattr(vehicle, "planar_inertia") else (
+            vehicle.mass, vehicle.inertia, vehicle.com_offset)
+        return cls(float(m), float(inertia), float(ell), sign23, coupling)
 
 
 @njit(cache=True, inline="always")

@@ -136,7 +136,12 @@ class AnalyticPlant:
         self.scenario = scenario
         n = scenario.n_vehicles
         # the simulated vehicle is [vehicle]; the controller's belief ([nominal]) is the controller's own
-        self.model = ReducedModel.of(scenario.vehicle, scenario.model.variant)
+        v = scenario.vehicle
+        if v.payload_mass > 0 and v.payload_position[1] != 0:
+            raise ScenarioError("vehicle.payload_position: a payload off the centreline moves the centre of mass "
+                                "sideways, which the reduced model (Eqs. 65-67) cannot represent; run it on mujoco",
+                                field="vehicle.payload_position", value=v.payload_position)
+        self.model = ReducedModel.of(v, scenario.model.variant)
         self.perturbation = Perturbation.from_scenario(scenario.uncertainty, n)
         self.spacing = SpacingProfile.from_scenario(scenario.spacing)
         self.nfev = 0

@@ -185,6 +185,7 @@ def build_scene(
 
 CASTER = "caster"
 CASTER_MOUNT = "caster_mount"
+PAYLOAD = "payload"
 
 
 def configure_vehicle(child: mujoco.MjSpec, vehicle) -> None:
@@ -197,7 +198,9 @@ def configure_vehicle(child: mujoco.MjSpec, vehicle) -> None:
     inertia that makes the whole vehicle's inertia about the axle midpoint Ī (wheels locked):
     I_zz,c = Ī - (ℓ m)²/m_c - 2 (m_w (3r² + w²)/12 + m_w ℓ^w²).  Its roll and pitch inertias scale with
     I_zz,c (the tray's mass spread keeps its shape).  The caster moves with the change of wheel radius so
-    that it still touches the floor.  With Table 1's numbers this reproduces the file exactly.
+    that it still touches the floor.  A ``payload_mass`` > 0 is welded to the chassis as a point mass at
+    ``payload_position`` (so the whole vehicle is m + m_p, with the planar inertia of
+    ``Vehicle.planar_inertia``).  With Table 1's numbers this reproduces the file exactly.
 
     Raises ValueError naming the field when the numbers describe no such vehicle.
     """
@@ -234,6 +237,12 @@ def configure_vehicle(child: mujoco.MjSpec, vehicle) -> None:
         child.geom(name).size = [r, 0.0, 0.0]
     for name in ("wheel_L_visual", "wheel_R_visual"):
         child.geom(name).size = [r, width / 2, 0.0]
+    payload = float(getattr(vehicle, "payload_mass", 0.0))
+    if payload > 0:  # a point mass welded to the chassis (a visual sphere shows where it sits)
+        body = chassis.add_body(name=PAYLOAD, pos=list(vehicle.payload_position), mass=payload,
+                                ipos=[0.0, 0.0, 0.0], inertia=[0.0, 0.0, 0.0], explicitinertial=True)
+        body.add_geom(name=PAYLOAD, type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.06, 0, 0], contype=0, conaffinity=0,
+                      group=1, rgba=[0.9, 0.75, 0.2, 1.0], mass=0.0)
     if r != r0:  # keep the caster (and its mount) on the floor
         for name in (CASTER, CASTER_MOUNT):
             g = child.geom(name)
