@@ -24,7 +24,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.legend import Legend
 from matplotlib.lines import Line2D
-from matplotlib.patches import Circle, Polygon
+from matplotlib.patches import Circle, Polygon, Rectangle
 
 from icvs_mj.result import RunResult
 from icvs_mj.scenario import Scenario
@@ -111,6 +111,12 @@ def plot_obstacles(ax: Axes, scenario: Scenario, *, rings: bool = True) -> None:
     """Obstacles as grey discs, with their safety distance d̲_o (dashed) and activation radius d̄_o
     (dotted) about each centre."""
     apf = scenario.apf
+    for k, patch in enumerate(scenario.terrain):  # friction patches (MuJoCo), under everything else
+        (cx, cy), (sx, sy) = patch.center, patch.size
+        ax.add_patch(Rectangle((cx - sx / 2, cy - sy / 2), sx, sy, facecolor=(0.75, 0.62, 0.42, 0.45),
+                               edgecolor=(0.55, 0.45, 0.30), lw=0.8, zorder=0.5,
+                               label="terrain patch (μ)" if k == 0 else None))
+        ax.annotate(f"μ = {patch.friction:g}", (cx, cy), ha="center", va="center", fontsize=7, zorder=0.6)
     for k, o in enumerate(scenario.obstacles):
         ax.add_patch(Circle(o.center, o.radius, facecolor="0.6", edgecolor="0.3", lw=1, zorder=1,
                             label="obstacle" if k == 0 else None))

@@ -94,6 +94,15 @@ class Obstacle:
 
 
 @dataclass(frozen=True)
+class Terrain:
+    """A patch of floor with its own tire friction (MuJoCo only: the analytic plant has no tires)."""
+
+    center: tuple[float, float]  # m, [x, y] of the patch's centre
+    size: tuple[float, float]  # m, [length along x, width along y]
+    friction: float  # tire-floor sliding friction inside the patch
+
+
+@dataclass(frozen=True)
 class Reference:
     """The reference curve: the polynomial y(x) through ``points`` (Eqs. 63-64), travelled by the
     attraction point p_a(t) at constant arc-length speed from the first point, then held at the last.
@@ -296,6 +305,7 @@ class Scenario:
     vehicle: Vehicle = field(default_factory=Vehicle)
     nominal: Vehicle | None = None  # the controller's belief; None = [vehicle]
     obstacles: tuple[Obstacle, ...] = ()
+    terrain: tuple[Terrain, ...] = ()  # [[terrain]] friction patches on the MuJoCo floor
     spacing: Spacing = field(default_factory=Spacing)
     apf: APF = field(default_factory=APF)
     control: Control = field(default_factory=Control)
@@ -392,6 +402,7 @@ _BOUNDS: dict[type, dict[str, _Range]] = {
         "envelope_radius": _GT0,
     },
     Obstacle: {"radius": _GT0},
+    Terrain: {"friction": _GT0},
     Sensing: {name: _GE0 for name in ("position_std", "heading_std", "velocity_std", "yaw_rate_std", "sample_period",
                                       "seed_offset")},
     Communication: {"delay": _GE0, "loss": _Range(lo=0.0, hi=1.0, hi_open=True), "seed_offset": _GE0},
@@ -434,6 +445,8 @@ _ROW_LAYOUT: dict[str, str] = {
     "vehicles.poses": "3 numbers [x, y, psi]",
     "vehicles.velocities": "3 numbers [xdot, ydot, psidot]",
     "obstacles.center": "2 numbers [x, y]",
+    "terrain.center": "2 numbers [x, y]",
+    "terrain.size": "2 numbers [length, width]",
     "reference.points": "2 numbers [x, y]",
     "uncertainty.amplitude": "3 numbers [x force, y force, yaw moment]",
     "uncertainty.kind": "3 names [x, y, yaw]",
@@ -753,6 +766,11 @@ def _check_sections(s: Scenario, source: str) -> None:
         raise _err(source, "apf.d_min", f"must be less than apf.d_max = {a.d_max:g}", a.d_min)
     if not a.do_min < a.do_max:
         raise _err(source, "apf.do_min", f"must be less than apf.do_max = {a.do_max:g}", a.do_min)
+
+    # Terrain patches
+    for k, patch in enumerate(s.terrain):
+        if not all(x > 0 for x in patch.size):
+            raise _err(source, f"terrain[{k}].size", "both sides must be > 0", list(patch.size))
 
     # MuJoCo
     mj = s.mujoco

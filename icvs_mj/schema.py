@@ -152,6 +152,12 @@ def sections() -> tuple[Section, ...]:
 # ----------------------------------------------------------------------------------------------------------
 
 
+#: examples of the array sections the paper scenario leaves empty (shown commented out in the template)
+ARRAY_EXAMPLES: dict[str, dict[str, Any]] = {
+    "terrain": {"center": [25.0, 15.0], "size": [6.0, 4.0], "friction": 0.3},
+}
+
+
 @functools.cache
 def _example() -> dict[str, Any]:
     """Values for what has no default (required keys, [[obstacles]]): the bundled paper scenario's."""
@@ -181,11 +187,20 @@ def template() -> str:
              "# meaning.  Keys left out take the default shown.  Required keys carry the paper's values (section 5).",
              "# Schema for editors: icvs-mj scenario --schema.  Units: m, s, rad, kg, N, N m."]
     for sec in sections():
+        example_only = sec.array and not ex.get(sec.name)  # an array the paper leaves empty: a commented example
         if sec.name:
             head = f"[[{sec.name}]]" if sec.array else f"[{sec.name}]"
             note = ("required" if sec.required else "optional, leave out to get: the paper's criteria"
                     if sec.optional else "optional: one table per entry, none by default" if sec.array else "")
-            lines += ["", f"{'# ' if sec.optional else ''}{head}", f"# {sec.doc}" + (f" ({note})" if note else "")]
+            lines += ["", f"{'# ' if sec.optional or example_only else ''}{head}",
+                      f"# {sec.doc}" + (f" ({note})" if note else "")]
+        if example_only:
+            example = ARRAY_EXAMPLES.get(sec.name, {})
+            for key in sec.keys:
+                value = example.get(key.name, key.default)
+                shown = sc.toml_value(sc._lists(value)) if value not in (None, dataclasses.MISSING) else ""
+                lines.append(f"# {key.name} = {shown}  # {key.meaning} ({_describe(key)})")
+            continue
         src = ex.get(sec.name, {}) if sec.name else ex
         entries = src if sec.array else [src]
         for n_entry, entry in enumerate(entries[:1] if sec.array else entries):

@@ -13,7 +13,7 @@ from icvs_mj.pipeline.communicate import DelayedCommunication
 from icvs_mj.pipeline.sense import NoisySensing
 from icvs_mj.pipeline.stages import Beliefs, SwarmState
 from icvs_mj.runner import simulate
-from icvs_mj.scenario import load_scenario
+from icvs_mj.scenario import Terrain, load_scenario
 
 PAPER = SCENARIOS / "paper.toml"
 
@@ -214,3 +214,32 @@ def test_a_nominal_model_that_differs_changes_the_analytic_response_as_the_model
         np.testing.assert_allclose(dy[12 + 3 * i:15 + 3 * i], np.linalg.solve(M, tau[i] - Cq), rtol=1e-10, atol=1e-12)
     nominal_plant = AnalyticPlant(dataclasses.replace(s, vehicle=s.nominal))
     assert not np.allclose(nominal_plant.rhs_function(nominal_plant.make_pipeline(ctrl))(0.7, y)[12:24], dy[12:24])
+
+
+def test_a_terrain_patch_changes_the_contact_friction_only_inside_it(tmp_path):
+    """A vehicle whose wheels stand on a patch meets the patch's friction; the others meet the floor's.  The
+    analytic plant, which has no tires, says that it ignored the patches; figures draw them."""
+    import mujoco
+
+    from icvs_mj import figures
+    from icvs_mj.plants.mujoco.plant import MuJoCoPlant
+
+    s = load_scenario(PAPER, ["simulation.horizon=0.2"])
+    s = dataclasses.replace(s, terrain=(Terrain((1.7, 16.2), (2.0, 2.0), 0.2),))  # under vehicle 0 only
+    plant = MuJoCoPlant(s)
+    m, d = plant.model, mujoco.MjData(plant.model)
+    mujoco.mj_step(m, d, nstep=300)
+    seen = {}
+    for c in d.contact[:d.ncon]:
+        names = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in (c.geom1, c.geom2)}
+        wheel = next((n for n in names if "wheel" in n), None)
+        if wheel is not None:
+            seen[wheel] = (names - {wheel}).pop(), float(c.friction[0])
+    assert seen["v0/wheel_L_contact"] == ("terrain0", 0.2) and seen["v0/wheel_R_contact"] == ("terrain0", 0.2)
+    for i in (1, 2, 3):
+        assert seen[f"v{i}/wheel_L_contact"] == ("floor", 1.0)
+    assert simulate(s, "analytic").meta["terrain_ignored"] is True
+    fig = figures.run_figures(tmp_path, s, [simulate(s, "mujoco", "lqr")])
+    assert fig
+    with pytest.raises(ScenarioError, match="terrain\\[0\\].size: both sides must be > 0"):
+        load_scenario(PAPER, ["terrain=[{center = [0.0, 0.0], size = [0.0, 1.0], friction = 0.3}]"])

@@ -315,4 +315,6 @@ class AnalyticPlant:
         meta = base_meta(s, self.name, pipeline)
         meta.update(completed=status == "completed", status=status, interrupted=status == "interrupted",
                     solver=sim.solver, nfev=int(self.nfev), integration_wall_time_s=wall, t_end=float(t[-1]))
+        if s.terrain:
+            meta["terrain_ignored"] = True  # the reduced model has no tires: friction patches do not act here
         return RunResult(arrays, meta, sorted(events, key=lambda e: e.time))

@@ -433,7 +433,8 @@ class MuJoCoPlant:
             self.spec = build_scene(scenario.q0(), [(o.center, o.radius) for o in scenario.obstacles],
                                     timestep=mj.timestep, integrator=mj.integrator,
                                     floor_friction=mj.floor_friction, torque_limit=mj.torque_limit,
-                                    vehicle=scenario.vehicle)
+                                    vehicle=scenario.vehicle,
+                                    terrain=[(p.center, p.size, p.friction) for p in scenario.terrain])
         except ValueError as exc:  # numbers that describe no buildable vehicle
             raise ScenarioError(f"the MuJoCo vehicle cannot be built: {exc}", field="vehicle") from None
         self.model = compile_scene(self.spec)

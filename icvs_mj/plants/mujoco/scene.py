@@ -33,6 +33,9 @@ WHEEL_GEOMS = ("wheel_L_contact", "wheel_R_contact")
 ACTUATORS = ("u_L", "u_R")
 FLOOR = "floor"
 OBSTACLE = "obstacle{}"
+TERRAIN = "terrain{}"
+TERRAIN_RISE = 0.001  # m: a patch's top above the floor (a wheel crossing its edge meets a 1 mm step)
+TERRAIN_THICKNESS = 0.02
 
 # qvel offsets, inside one free joint, of the planar coordinates q = [x, y, psi]: the linear part is the
 # world-frame velocity of the body origin, the angular part is in the body frame, so index 5 is the yaw
@@ -77,6 +80,7 @@ def build_scene(
     obstacle_height: float = 1.0,
     floor_margin: float = 15.0,
     vehicle=None,
+    terrain: Sequence[tuple[Sequence[float], Sequence[float], float]] = (),
 ) -> mujoco.MjSpec:
     """Compose the scene for vehicles at ``poses`` among circular ``obstacles``.
 
@@ -87,6 +91,9 @@ def build_scene(
     floor_friction: sliding friction mu of the floor, which the wheels inherit (max rule, see module doc).
     torque_limit:   every wheel motor gets ctrlrange = forcerange = [-torque_limit, torque_limit] (N m).
     floor_margin:   the drawn floor extends this far (m) beyond the poses and obstacles.
+    terrain:        sequence of ``(center_xy, size_xy, friction)``: friction patches ``terrain<k>``, thin static
+                    boxes whose top lies ``TERRAIN_RISE`` above the floor, so that a wheel inside one rests on
+                    it (and takes its friction) and one outside rests on the floor.
     vehicle:        a scenario's ``[vehicle]`` (mass, inertia, com_offset, wheel_radius, half_track): every
                     vehicle is built from it (``configure_vehicle``); None keeps ``vehicle.xml`` as written.
     Options: the given timestep and integrator, elliptic friction cones.
@@ -174,6 +181,14 @@ def build_scene(
             size=[r, obstacle_height / 2, 0.0],
             rgba=[0.75, 0.30, 0.25, 1.0],
         )
+
+    for k, (c, size, mu) in enumerate(terrain):
+        mu = _positive(f"terrain[{k}].friction", mu)
+        hx, hy = 0.5 * float(size[0]), 0.5 * float(size[1])
+        wb.add_geom(name=TERRAIN.format(k), type=mujoco.mjtGeom.mjGEOM_BOX,
+                    pos=[float(c[0]), float(c[1]), TERRAIN_RISE - TERRAIN_THICKNESS / 2],
+                    size=[hx, hy, TERRAIN_THICKNESS / 2], friction=[mu, 0.005, 0.0001],
+                    rgba=[0.55, 0.45, 0.30, 1.0])
 
     for act in spec.actuators:
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
