@@ -50,7 +50,8 @@ BASE = {"status": "ok", "completed": True, "events": [], "min_obstacle_clearance
     ({"min_pair_clearance": -0.002, "completed": False,
       "events": [{"kind": "collision", "message": "vehicles 0 and 4 touch"}]}, "vehicle_collision"),
     ({"adjacent_distance_max": 6.1, "time_outside_apf_bounds_s": 0.2}, "barrier_break"),
-    ({"time_wheel_slip_over_10pct_s": 3.3}, "traction_loss"),
+    ({"time_wheel_slip_over_10pct_s": 3.3, "centroid_lag_end": 30.0}, "traction_loss"),
+    ({"time_wheel_slip_over_10pct_s": 3.3}, "none"),  # safe and on course, though the wheels slipped
     ({"centroid_lag_end": 40.0}, "stall"),
     ({"events": [{"kind": "diverged", "message": "vehicle 0 diverged"}], "completed": False}, "stall"),
     ({}, "none"),

@@ -59,10 +59,11 @@ def classify(record: dict[str, Any]) -> str:
     numerical: the run failed or met a non-finite state, a solver failure or a MuJoCo instability;
     budget: stopped by ``simulation.wall_time_limit``; tipover: a chassis tipped; obstacle_collision /
     vehicle_collision: a negative surface clearance or a contact event; barrier_break: an adjacent distance
-    left the paper's bounds (d̲, d̄); traction_loss: the wheels slipped by more than 10 % for longer than
-    ``TRACTION_LOSS_S``; stall: the swarm stopped making progress (its centroid ends more than ``STALL_LAG``
-    behind the attraction point: an APF local minimum; or a vehicle left the course, or the run stopped for
-    another reason); none: none of these."""
+    left the paper's bounds (d̲, d̄); stall: the swarm stopped making progress (its centroid ends more than
+    ``STALL_LAG`` behind the attraction point: an APF local minimum; or a vehicle left the course, or the run
+    stopped for another reason); traction_loss: such a stall of a run whose wheels slipped by more than 10 %
+    for longer than ``TRACTION_LOSS_S`` (a safe run that completes with slipping wheels is a success; its slip
+    is in its metrics); none: none of these."""
     if record.get("status") == "failed":
         return "numerical"
     kinds = {e.get("kind") for e in record.get("events", [])}
@@ -83,11 +84,10 @@ def classify(record: dict[str, Any]) -> str:
     if (record.get("time_outside_apf_bounds_s") or 0) > 0 or (
             lo is not None and bounds[0] is not None and (lo <= bounds[0] or hi >= bounds[1])):
         return "barrier_break"
-    if (record.get("time_wheel_slip_over_10pct_s") or 0) > TRACTION_LOSS_S:
-        return "traction_loss"
     lag = record.get("centroid_lag_end")
     if not record.get("completed") or "diverged" in kinds or lag is None or lag > STALL_LAG:
-        return "stall"
+        # the swarm did not keep up: because the tires gave way, or for want of progress
+        return "traction_loss" if (record.get("time_wheel_slip_over_10pct_s") or 0) > TRACTION_LOSS_S else "stall"
     return "none"
 
 
