@@ -195,6 +195,7 @@ class Uncertainty:
     amplitude: tuple[tuple[float, float, float], ...] = ()
     kind: tuple[tuple[Annotated[str, DISTURBANCE_KINDS], Annotated[str, DISTURBANCE_KINDS],
                       Annotated[str, DISTURBANCE_KINDS]], ...] = ()
+    phase: tuple[tuple[float, float, float], ...] = ()  # rad added to each disturbance's argument, one row per vehicle; empty = 0 (Table 2)
 
 
 @dataclass(frozen=True)
@@ -450,6 +451,7 @@ _ROW_LAYOUT: dict[str, str] = {
     "reference.points": "2 numbers [x, y]",
     "uncertainty.amplitude": "3 numbers [x force, y force, yaw moment]",
     "uncertainty.kind": "3 names [x, y, yaw]",
+    "uncertainty.phase": "3 numbers [x, y, yaw] (rad)",
 }
 
 #: Relative tolerance of "control_period is an integer multiple of timestep".
@@ -796,7 +798,9 @@ def _check_sections(s: Scenario, source: str) -> None:
             f"must be given with uncertainty.{given} (both empty = no disturbance)",
             getattr(u, missing),
         )
-    for name in ("amplitude", "kind"):
+    if u.phase and not u.amplitude:
+        raise _err(source, "uncertainty.phase", "needs uncertainty.amplitude (a phase of no disturbance)", u.phase)
+    for name in ("amplitude", "kind", "phase"):
         rows = getattr(u, name)
         if rows and len(rows) != n:
             raise _err(

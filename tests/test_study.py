@@ -175,3 +175,21 @@ def test_shipped_study_specs_load():
     for p in specs:
         spec = load_study(p)
         assert spec.cells and spec.samples >= 1
+
+
+def test_disturbance_phases_are_drawn_per_sample_and_act_as_configured(spec_file, tmp_path):
+    from icvs_mj.control.model import Perturbation, disturbance
+
+    path = tmp_path / "phase.toml"
+    path.write_text(spec_file.read_text().replace("[random]", "[random]\ndisturbance_phase = true"))
+    spec = load_study(path)
+    s0, s0b, s1 = cell_scenario(spec, spec.cells[0], 0), cell_scenario(spec, spec.cells[1], 0), cell_scenario(spec, spec.cells[0], 1)
+    assert s0.uncertainty.phase == s0b.uncertainty.phase != s1.uncertainty.phase  # paired across cells
+    phase = np.array(s0.uncertainty.phase)
+    assert phase.shape == (4, 3) and np.all((0 <= phase) & (phase < 2 * np.pi))
+    out = np.zeros((4, 3))
+    disturbance(0.9, Perturbation.from_scenario(s0.uncertainty, 4), out)
+    amp = np.array(s0.uncertainty.amplitude)
+    cos = np.array([[k == "cos" for k in row] for row in s0.uncertainty.kind])
+    w = s0.uncertainty.disturbance_frequency * 0.9
+    np.testing.assert_allclose(out, amp * np.where(cos, np.cos(w + phase), np.sin(w + phase)), rtol=1e-14)

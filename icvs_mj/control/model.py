@@ -106,8 +106,8 @@ class Perturbation(NamedTuple):
     """The parametric variation of Eq. 69 and the disturbances of Table 2, as the kernels take them.
 
     m(t) = m̄ (1 + mass_variation sin(variation_frequency t)), likewise I(t); the disturbance on vehicle i,
-    component c (x force, y force, yaw moment, world frame) is amplitude[i, c] (sin or cos)(disturbance_frequency t),
-    cos where ``is_cos[i, c]``.  One set-up for both plants."""
+    component c (x force, y force, yaw moment, world frame) is amplitude[i, c] (sin or cos)(disturbance_frequency t
+    + phase[i, c]), cos where ``is_cos[i, c]``.  One set-up for both plants."""
 
     mass_variation: float
     inertia_variation: float
@@ -115,6 +115,8 @@ class Perturbation(NamedTuple):
     disturbance_frequency: float
     amplitude: np.ndarray  # (N, 3)
     is_cos: np.ndarray  # (N, 3) bool
+    phase: np.ndarray  # (N, 3) rad (a study's per-sample draw; zeros: Table 2)
+    phased: bool  # any phase != 0
 
     @classmethod
     def from_scenario(cls, uncertainty, n: int) -> Perturbation:
@@ -125,8 +127,9 @@ class Perturbation(NamedTuple):
             is_cos = np.array([[DISTURBANCE_KINDS[k] for k in row] for row in u.kind], dtype=np.bool_)
         else:
             amplitude, is_cos = np.zeros((n, 3)), np.zeros((n, 3), dtype=np.bool_)
+        phase = np.array(u.phase, dtype=float) if u.phase else np.zeros((n, 3))
         return cls(float(u.mass_variation), float(u.inertia_variation), float(u.variation_frequency),
-                   float(u.disturbance_frequency), amplitude, is_cos)
+                   float(u.disturbance_frequency), amplitude, is_cos, phase, bool(np.any(phase != 0)))
 
 
 @njit(cache=True, inline="always")
@@ -138,14 +141,19 @@ def variation_factors(t: float, pert: Perturbation):
 
 @njit(cache=True)
 def disturbance(t: float, pert: Perturbation, out: np.ndarray):
-    """Table 2: Ω_i(t) = amplitude_ic · (sin|cos)(frequency t), world-frame [Ωx, Ωy, Ωψ]; out (N, 3)."""
-    s = math.sin(pert.disturbance_frequency * t)
-    c = math.cos(pert.disturbance_frequency * t)
+    """Table 2: Ω_i(t) = amplitude_ic · (sin|cos)(frequency t + phase_ic), world-frame [Ωx, Ωy, Ωψ]; out (N, 3)."""
+    w = pert.disturbance_frequency * t
+    s = math.sin(w)
+    c = math.cos(w)
     amplitude = pert.amplitude
     is_cos = pert.is_cos
     for i in range(amplitude.shape[0]):
         for k in range(3):
-            out[i, k] = amplitude[i, k] * (c if is_cos[i, k] else s)
+            if pert.phased:
+                ph = pert.phase[i, k]
+                out[i, k] = amplitude[i, k] * (math.cos(w + ph) if is_cos[i, k] else math.sin(w + ph))
+            else:
+                out[i, k] = amplitude[i, k] * (c if is_cos[i, k] else s)
 
 
 @njit(cache=True)

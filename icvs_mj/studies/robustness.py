@@ -102,6 +102,7 @@ class StudySpec:
     overrides: tuple[str, ...] = ()
     axes: dict[str, list[Any]] = field(default_factory=dict)
     seed_per_sample: bool = True
+    disturbance_phase: bool = False
     pose_jitter: float = 0.0
     heading_jitter: float = 0.0
     source: str = "<study>"
@@ -113,7 +114,7 @@ class StudySpec:
 
 
 _SPEC_KEYS = {"scenario", "plants", "controllers", "samples", "overrides", "axes", "random", "description"}
-_RANDOM_KEYS = {"seed", "pose_jitter", "heading_jitter"}
+_RANDOM_KEYS = {"seed", "pose_jitter", "heading_jitter", "disturbance_phase"}
 
 
 def load_study(path: str | Path, *, samples: int | None = None, overrides=()) -> StudySpec:
@@ -173,7 +174,9 @@ def load_study(path: str | Path, *, samples: int | None = None, overrides=()) ->
         raise bad("overrides", "must be an array of key.path=value strings", base)
     spec = StudySpec(scenario=scenario, plants=names["plants"], controllers=names["controllers"], samples=n,
                      overrides=tuple(base) + tuple(overrides), axes={k: list(v) for k, v in axes.items()},
-                     seed_per_sample=bool(rnd.get("seed", True)), pose_jitter=float(rnd.get("pose_jitter", 0.0)),
+                     seed_per_sample=bool(rnd.get("seed", True)),
+                     disturbance_phase=bool(rnd.get("disturbance_phase", False)),
+                     pose_jitter=float(rnd.get("pose_jitter", 0.0)),
                      heading_jitter=float(rnd.get("heading_jitter", 0.0)), source=source)
     for cell in spec.cells:  # every cell's scenario must load, before anything runs
         try:
@@ -184,10 +187,12 @@ def load_study(path: str | Path, *, samples: int | None = None, overrides=()) ->
     return spec
 
 
-def sample_overrides(spec: StudySpec, base_poses, sample: int) -> list[str]:
-    """The overrides of draw ``sample``: the same in every cell, for every plant and controller (pairing)."""
+def sample_overrides(spec: StudySpec, base, sample: int) -> list[str]:
+    """The overrides of draw ``sample`` of the ``base`` scenario: the same in every cell, for every plant and
+    controller (pairing)."""
     from icvs_mj.scenario import toml_value
 
+    base_poses = base.vehicles.poses
     out = []
     if spec.seed_per_sample:
         out.append(f"seed={sample}")
@@ -197,6 +202,10 @@ def sample_overrides(spec: StudySpec, base_poses, sample: int) -> list[str]:
         poses[:, :2] += spec.pose_jitter * rng.standard_normal((len(poses), 2))
         poses[:, 2] += spec.heading_jitter * rng.standard_normal(len(poses))
         out.append(f"vehicles.poses={toml_value(poses.tolist())}")
+    if spec.disturbance_phase and base.uncertainty.amplitude:
+        rng = np.random.default_rng([0xD157, sample])
+        phases = rng.uniform(0.0, 2 * np.pi, (len(base_poses), 3))
+        out.append(f"uncertainty.phase={toml_value(phases.tolist())}")
     return out
 
 
@@ -206,7 +215,7 @@ def cell_scenario(spec: StudySpec, cell: dict[str, Any], sample: int):
 
     base = load_scenario(spec.scenario, list(spec.overrides))
     axes = [f"{k}={toml_value(v)}" for k, v in cell.items()]
-    return load_scenario(spec.scenario, [*spec.overrides, *axes, *sample_overrides(spec, base.vehicles.poses, sample)])
+    return load_scenario(spec.scenario, [*spec.overrides, *axes, *sample_overrides(spec, base, sample)])
 
 
 @dataclass
