@@ -14,6 +14,7 @@ these two for the time-varying spacing scenarios).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections.abc import Callable, Iterable, Sequence
@@ -107,6 +108,13 @@ def _new_figure(size: tuple[float, float], **margins: float) -> Figure:
 # ----------------------------------------------------------------------------------------------------------
 
 
+def obstacle_paths(scenario: Scenario, n: int = 200) -> np.ndarray:
+    """Obstacle centres (n, N_o, 2) over the horizon (static ones repeated)."""
+    from icvs_mj.plants.base import obstacle_positions
+
+    return np.asarray(obstacle_positions(scenario, np.linspace(0.0, scenario.simulation.horizon, n)))
+
+
 def plot_obstacles(ax: Axes, scenario: Scenario, *, rings: bool = True) -> None:
     """Obstacles as grey discs, with their safety distance d̲_o (dashed) and activation radius d̄_o
     (dotted) about each centre."""
@@ -117,7 +125,12 @@ def plot_obstacles(ax: Axes, scenario: Scenario, *, rings: bool = True) -> None:
                                edgecolor=(0.55, 0.45, 0.30), lw=0.8, zorder=0.5,
                                label="terrain patch (μ)" if k == 0 else None))
         ax.annotate(f"μ = {patch.friction:g}", (cx, cy), ha="center", va="center", fontsize=7, zorder=0.6)
+    paths = obstacle_paths(scenario)
     for k, o in enumerate(scenario.obstacles):
+        if o.moving:  # the path it takes, and where it starts (the disc below is where it is at the end)
+            ax.plot(paths[:, k, 0], paths[:, k, 1], color="0.45", ls="--", lw=1, zorder=1)
+            ax.add_patch(Circle(o.center, o.radius, fill=False, edgecolor="0.45", ls=":", lw=1, zorder=1))
+            o = dataclasses.replace(o, center=tuple(paths[-1, k]))
         ax.add_patch(Circle(o.center, o.radius, facecolor="0.6", edgecolor="0.3", lw=1, zorder=1,
                             label="obstacle" if k == 0 else None))
         ax.annotate(f"O{k}", o.center, ha="center", va="center", fontsize=9, zorder=2)

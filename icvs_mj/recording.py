@@ -341,6 +341,14 @@ def _log_scene(rec: rr.RecordingStream, t: rr.TimeColumn, scenario: Scenario, re
         rec.log("world/obstacles/activation", rr.Ellipses2D(centers=c, half_sizes=np.full((m, 2), scenario.apf.do_max),
                                                             colors=[_rgba(ACTIVATION_COLOR)] * m, line_radii=[0.04],
                                                             draw_order=[2.0]), static=True)
+        if "obstacles" in a:  # moving obstacles: their centres (and rings) per sample
+            moving = np.ascontiguousarray(a["obstacles"]).reshape(-1, 2)
+            parts = [m] * len(a["obstacles"])
+            rec.send_columns("world/obstacles/body", indexes=[t],
+                             columns=rr.Points2D.columns(positions=moving).partition(parts))
+            for name in ("safety", "activation"):
+                rec.send_columns(f"world/obstacles/{name}", indexes=[t],
+                                 columns=rr.Ellipses2D.columns(centers=moving).partition(parts))
     for i in range(n):
         col, base = _rgba(vehicle_color(i)), f"world/vehicles/v{i}"
         qi = np.ascontiguousarray(q[:, i])
@@ -566,6 +574,10 @@ def _log_3d(rec: rr.RecordingStream, t: rr.TimeColumn, scenario: Scenario, resul
         rec.log("world3d/obstacles", rr.Cylinders3D(
             lengths=[OBSTACLE_HEIGHT] * m, radii=r, centers=np.c_[oc, np.full(m, OBSTACLE_HEIGHT / 2)],
             colors=[_rgba(GREY)] * m, fill_mode="solid", labels=[obstacle_label(k) for k in range(m)]), static=True)
+        if "obstacles" in a:
+            o3 = np.concatenate([a["obstacles"], np.full(a["obstacles"].shape[:2] + (1,), OBSTACLE_HEIGHT / 2)], axis=-1)
+            rec.send_columns("world3d/obstacles", indexes=[t], columns=rr.Cylinders3D.columns(
+                centers=np.ascontiguousarray(o3.reshape(-1, 3))).partition([m] * len(o3)))
         ang = np.linspace(0, 2 * np.pi, 97)
         for name, rad, col in (("safety", scenario.apf.do_min, SAFETY_COLOR),
                                ("activation", scenario.apf.do_max, ACTIVATION_COLOR)):

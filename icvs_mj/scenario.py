@@ -87,10 +87,18 @@ class Vehicle:
 
 @dataclass(frozen=True)
 class Obstacle:
-    """A static circular obstacle (Eq. 62)."""
+    """A circular obstacle (Eq. 62): static by default, or moving (``velocity``, or ``waypoints`` at ``speed``;
+    ``icvs_mj.control.obstacles``)."""
 
     center: tuple[float, float]
     radius: float  # R_o, m
+    velocity: tuple[float, float] = (0.0, 0.0)  # m/s, a constant velocity from the centre (a moving obstacle)
+    waypoints: tuple[tuple[float, float], ...] = ()  # m, the obstacle moves from its centre through these at `speed`, then stops
+    speed: float = 0.0  # m/s along the waypoints
+
+    @property
+    def moving(self) -> bool:
+        return bool(any(self.velocity) or (self.waypoints and self.speed > 0))
 
 
 @dataclass(frozen=True)
@@ -402,7 +410,7 @@ _BOUNDS: dict[type, dict[str, _Range]] = {
         "half_track": _GT0,
         "envelope_radius": _GT0,
     },
-    Obstacle: {"radius": _GT0},
+    Obstacle: {"radius": _GT0, "speed": _GE0},
     Terrain: {"friction": _GT0},
     Sensing: {name: _GE0 for name in ("position_std", "heading_std", "velocity_std", "yaw_rate_std", "sample_period",
                                       "seed_offset")},
@@ -446,6 +454,8 @@ _ROW_LAYOUT: dict[str, str] = {
     "vehicles.poses": "3 numbers [x, y, psi]",
     "vehicles.velocities": "3 numbers [xdot, ydot, psidot]",
     "obstacles.center": "2 numbers [x, y]",
+    "obstacles.velocity": "2 numbers [vx, vy]",
+    "obstacles.waypoints": "2 numbers [x, y]",
     "terrain.center": "2 numbers [x, y]",
     "terrain.size": "2 numbers [length, width]",
     "reference.points": "2 numbers [x, y]",
@@ -768,6 +778,14 @@ def _check_sections(s: Scenario, source: str) -> None:
         raise _err(source, "apf.d_min", f"must be less than apf.d_max = {a.d_max:g}", a.d_min)
     if not a.do_min < a.do_max:
         raise _err(source, "apf.do_min", f"must be less than apf.do_max = {a.do_max:g}", a.do_min)
+
+    # Moving obstacles: one way of moving each
+    for k, o in enumerate(s.obstacles):
+        if o.waypoints and any(o.velocity):
+            raise _err(source, f"obstacles[{k}].waypoints", "give waypoints (with speed) or a velocity, not both",
+                       _lists(o.waypoints))
+        if o.waypoints and not o.speed > 0:
+            raise _err(source, f"obstacles[{k}].speed", "must be > 0 when waypoints are given", o.speed)
 
     # Terrain patches
     for k, patch in enumerate(s.terrain):

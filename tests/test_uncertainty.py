@@ -243,3 +243,64 @@ def test_a_terrain_patch_changes_the_contact_friction_only_inside_it(tmp_path):
     assert fig
     with pytest.raises(ScenarioError, match="terrain\\[0\\].size: both sides must be > 0"):
         load_scenario(PAPER, ["terrain=[{center = [0.0, 0.0], size = [0.0, 1.0], friction = 0.3}]"])
+
+
+MOVING = ["obstacles[1].center=[35.0, 25.0]", "obstacles[1].velocity=[0.0, -0.5]",
+          "obstacles[2].waypoints=[[55.0, 10.0], [60.0, 10.0]]", "obstacles[2].speed=0.8"]
+
+
+def test_a_moving_obstacle_is_where_its_trajectory_says_on_both_plants():
+    from icvs_mj.control.obstacles import ObstacleMotion
+
+    s = load_scenario(PAPER, [*MOVING, "simulation.horizon=3"])
+    motion = ObstacleMotion.from_scenario(s)
+    assert motion.moving
+    truth = motion.positions(np.array([0.0, 2.0, 10.0, 20.0]))
+    np.testing.assert_allclose(truth[1, 1], [35.0, 24.0])  # constant velocity
+    np.testing.assert_allclose(truth[1, 2], [55.0, 13.4])  # 1.6 m down the first leg
+    np.testing.assert_allclose(truth[2, 2], [55.0 + 3.0, 10.0])  # 8 m: 5 m down, then 3 m right
+    np.testing.assert_allclose(truth[3, 2], [60.0, 10.0])  # stopped at the last waypoint
+    np.testing.assert_allclose(truth[:, 0], np.broadcast_to([15.0, 15.0], (4, 2)))  # static
+    a = simulate(s, "analytic", "lqr")
+    np.testing.assert_allclose(a.arrays["obstacles"], motion.positions(a.arrays["t"]), rtol=0, atol=1e-12)
+    m = simulate(s, "mujoco", "lqr")
+    t = m.arrays["t"]
+    dt = s.mujoco.control_period
+    # the physics' cylinders were placed one control period before each sample
+    np.testing.assert_allclose(m.arrays["obstacles"][1:], motion.positions(t[1:] - dt), atol=1e-9)
+    d_obs = np.linalg.norm(m.arrays["q"][:, :, None, :2] - motion.positions(t)[:, None], axis=-1)
+    np.testing.assert_allclose(m.arrays["d_obs"], d_obs, atol=1e-12)
+
+
+def test_the_apf_derivative_accounts_for_the_obstacle_velocity():
+    from icvs_mj.control.guidance import APFGains, apf_guidance
+
+    s = load_scenario(PAPER)
+    apf = APFGains.from_scenario(s.apf)
+    rng = np.random.default_rng(2)
+    p = np.array([[13.0, 19.5], [16.0, 20.0]]) + rng.normal(0, 0.2, (2, 2))
+    pd = rng.normal(0, 1, (2, 2))
+    obst, ov = np.array([[15.0, 15.0]]), np.array([[0.3, 0.9]])
+    pa, pad = np.array([20.0, 16.0]), np.array([1.0, 0.2])
+    f, fd = np.zeros((2, 2)), np.zeros((2, 2))
+    apf_guidance(p, pd, pa, pad, obst, apf, f, fd, ov)
+
+    def f_at(h):
+        out, dummy = np.zeros((2, 2)), np.zeros((2, 2))
+        apf_guidance(p + h * pd, pd, pa + h * pad, pad, obst + h * ov, apf, out, dummy, ov)
+        return out
+
+    h = 1e-5
+    numeric = (8 * (f_at(h) - f_at(-h)) - (f_at(2 * h) - f_at(-2 * h))) / (12 * h)
+    np.testing.assert_allclose(fd, numeric, rtol=1e-6, atol=1e-8)
+    static = np.zeros((2, 2))
+    apf_guidance(p, pd, pa, pad, obst, apf, f, static, np.zeros((1, 2)))
+    assert not np.allclose(static, fd)  # the obstacle's motion is in ḟ
+
+
+def test_bad_obstacle_motion_names_the_field():
+    with pytest.raises(ScenarioError, match="obstacles\\[0\\].waypoints: give waypoints \\(with speed\\) or a velocity"):
+        load_scenario(PAPER, ["obstacles[0].velocity=[1.0, 0.0]", "obstacles[0].waypoints=[[1.0, 1.0]]",
+                              "obstacles[0].speed=1.0"])
+    with pytest.raises(ScenarioError, match="obstacles\\[0\\].speed: must be > 0 when waypoints are given"):
+        load_scenario(PAPER, ["obstacles[0].waypoints=[[1.0, 1.0]]"])

@@ -35,6 +35,7 @@ from icvs_mj.control.fastcall import entry_point
 from icvs_mj.control.guidance import APFGains, apf_guidance, desired_heading
 from icvs_mj.control.heading import heading_constraint
 from icvs_mj.control.model import ReducedModel, mass_multiply, mass_solve, velocity_terms
+from icvs_mj.control.obstacles import ObstacleMotion, obstacle_state
 from icvs_mj.control.reference import ReferenceCurve, ReferenceTable, attraction_point
 from icvs_mj.control.spacing import SpacingProfile, reference_distance
 from icvs_mj.control.traction import shape_demands
@@ -87,7 +88,8 @@ class ControlLaw(NamedTuple):
     ref_dxs: np.ndarray
     ref_coeffs: np.ndarray
     ref_dcoeffs: np.ndarray
-    obstacles: np.ndarray
+    obstacles: np.ndarray  # (N_o, 2) current positions (a plant moves them in place: moving obstacles)
+    obstacle_velocity: np.ndarray  # (N_o, 2) their current velocities (zeros: static)
     traction: np.ndarray  # ``icvs_mj.control.traction.traction_constants``; empty = no demand shaping (the paper)
 
     @classmethod
@@ -101,7 +103,7 @@ class ControlLaw(NamedTuple):
                 if key in LAW_DTYPE.names:
                     params[key] = getattr(value, name)
         return cls(params, reference.xs, reference.dxs, reference.coeffs, reference.dcoeffs,
-                   np.ascontiguousarray(obstacles, dtype=float).reshape(-1, 2),
+                   np.array(obstacles, dtype=float).reshape(-1, 2), np.zeros((len(obstacles), 2)),
                    np.zeros(0) if traction is None else np.ascontiguousarray(traction, dtype=float))
 
     def _part(self, part: str):
@@ -347,7 +349,7 @@ def control_kernel(t, q, qd, alpha, law, scratch, out_buffer):
     p = q[:, :2]
     pd = qd[:, :2]
     fd = work.fd
-    apf_guidance(p, pd, pa, pad, law.obstacles, apf_of(law), f, fd)
+    apf_guidance(p, pd, pa, pad, law.obstacles, apf_of(law), f, fd, law.obstacle_velocity)
 
     gamma_p = work.gamma_p
     nu = work.nu
@@ -515,6 +517,7 @@ class Controller:
                               APFGains.from_scenario(scenario.apf), SpacingProfile.from_scenario(scenario.spacing),
                               self.reference.table, np.ascontiguousarray(scenario.obstacle_centers()), traction)
         self.work = np.zeros(work_size(self.n))  # the buffer behind a ControlWork (see work_views)
+        self.obstacle_motion = ObstacleMotion.from_scenario(scenario)
         self.adaptive = name == "arc"
         self._kernel = None  # the compiled entry for compute_into's argument types (see fastcall)
 
@@ -531,7 +534,15 @@ class Controller:
         pairs."""
         if self._kernel is None:
             self._kernel = entry_point(control_kernel, float(t), q, qd, alpha, self.law, self.work, out.buffer)
+        if self.obstacle_motion.moving:
+            self.move_obstacles(t)
         return self._kernel(float(t), q, qd, alpha, self.law, self.work, out.buffer)
+
+    def move_obstacles(self, t: float) -> None:
+        """Put the obstacles where they are at time t (the controller sees their current positions and
+        velocities); a no-op for static obstacles.  Plants call it before a fused compiled step."""
+        if self.obstacle_motion.moving:
+            obstacle_state(float(t), self.obstacle_motion, self.law.obstacles, self.law.obstacle_velocity)
 
     def new_command(self) -> Command:
         return Command.zeros(self.n)

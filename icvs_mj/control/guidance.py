@@ -71,8 +71,9 @@ def cohesion_gain(d: float, k: float, hi: float):
 
 @njit(cache=True)
 def apf_guidance(p: np.ndarray, pd: np.ndarray, pa: np.ndarray, pad: np.ndarray, obstacles: np.ndarray,
-                 apf: APFGains, f: np.ndarray, fd: np.ndarray):
-    """f_i (Eq. 5) and ḟ_i for all vehicles; p, pd, f, fd are (N, 2), pa, pad (2,), obstacles (N_o, 2)."""
+                 apf: APFGains, f: np.ndarray, fd: np.ndarray, obstacle_velocity: np.ndarray | None = None):
+    """f_i (Eq. 5) and ḟ_i for all vehicles; p, pd, f, fd are (N, 2), pa, pad (2,), obstacles (N_o, 2) and
+    their velocities (N_o, 2; None: static) — for a moving obstacle the relative velocity enters ḟ."""
     k_a, k_v, k_v_bar, d_min, d_max, k_o, do_min, do_max = apf
     n = p.shape[0]
     for i in range(n):
@@ -112,11 +113,16 @@ def apf_guidance(p: np.ndarray, pd: np.ndarray, pa: np.ndarray, pad: np.ndarray,
             g, dg = lower_bound_gain(d, k_o, do_min, do_max)
             if g == 0.0 and dg == 0.0:
                 continue
-            ddot = (dx * pd[i, 0] + dy * pd[i, 1]) / d
+            vx = pd[i, 0]
+            vy = pd[i, 1]
+            if obstacle_velocity is not None:
+                vx -= obstacle_velocity[k, 0]
+                vy -= obstacle_velocity[k, 1]
+            ddot = (dx * vx + dy * vy) / d
             f[i, 0] += g * dx
             f[i, 1] += g * dy
-            fd[i, 0] += dg * ddot * dx + g * pd[i, 0]
-            fd[i, 1] += dg * ddot * dy + g * pd[i, 1]
+            fd[i, 0] += dg * ddot * dx + g * vx
+            fd[i, 1] += dg * ddot * dy + g * vy
 
 
 @njit(cache=True, inline="always")

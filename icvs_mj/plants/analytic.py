@@ -170,10 +170,14 @@ class AnalyticPlant:
             law = controller.law
             kernel = entry_point(closed_loop_rhs, 0.0, y0, n, law, work, cmd, model, pert, omega, y0.copy())
 
+            move = controller.move_obstacles if controller.obstacle_motion.moving else None
+
             def rhs(t, y):
                 self.nfev += 1
                 y = np.ascontiguousarray(y, dtype=float)  # the solver's finite-difference Jacobian passes views
                 dy = np.empty_like(y)
+                if move is not None:
+                    move(t)
                 kernel(float(t), y, n, law, work, cmd, model, pert, omega, dy)
                 return dy
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from icvs_mj.control.controller import Command, Controller
 from icvs_mj.control.model import wheel_torques
+from icvs_mj.control.obstacles import ObstacleMotion
 from icvs_mj.pipeline.stages import Pipeline
 from icvs_mj.result import Event, RunResult
 from icvs_mj.scenario import Scenario
@@ -98,12 +99,22 @@ def assemble(scenario: Scenario, controller: Controller, t: np.ndarray, q: np.nd
         u = np.stack([uL, uR], axis=-1)
     arrays["u"] = u
     arrays["d_f"] = np.array([controller.reference_distance(float(tk))[0] for tk in t])
-    obst = scenario.obstacle_centers()
-    arrays["d_obs"] = np.linalg.norm(q[:, :, None, :2] - obst[None, None, :, :], axis=-1)
+    obst = obstacle_positions(scenario, t)
+    arrays["d_obs"] = np.linalg.norm(q[:, :, None, :2] - obst[:, None, :, :], axis=-1)
+    if ObstacleMotion.from_scenario(scenario).moving:
+        arrays["obstacles"] = obst  # (K, N_o, 2): where the moving obstacles were
     arrays["p_a"] = controller.reference.sample(t)
     if extra:
         arrays.update(extra)
     return arrays
+
+
+def obstacle_positions(scenario: Scenario, t: np.ndarray) -> np.ndarray:
+    """Obstacle centres (K, N_o, 2) at the times ``t`` (static ones repeated)."""
+    motion = ObstacleMotion.from_scenario(scenario)
+    if not motion.moving:
+        return np.broadcast_to(scenario.obstacle_centers()[None], (len(t), len(scenario.obstacles), 2))
+    return motion.positions(t)
 
 
 def collision_events(scenario: Scenario, t: np.ndarray, q: np.ndarray) -> list[Event]:
@@ -121,9 +132,10 @@ def collision_events(scenario: Scenario, t: np.ndarray, q: np.ndarray) -> list[E
                 k = hit[0]
                 events.append(Event(float(t[k]), "collision", f"vehicles {i} and {j} touch (centre distance "
                                     f"{dij[k]:.3f} m <= 2 R_v = {2 * rv:.3f} m)", pair=(i, j), value=dij[k]))
+    centres = obstacle_positions(scenario, t)
     for k_o, ob in enumerate(scenario.obstacles):
         lim = ob.radius + rv
-        dist = np.linalg.norm(p - np.asarray(ob.center)[None, None, :], axis=-1)
+        dist = np.linalg.norm(p - centres[:, None, k_o, :], axis=-1)
         for i in range(n):
             hit = np.flatnonzero(dist[:, i] <= lim)
             if hit.size:

@@ -60,6 +60,7 @@ from icvs_mj.plants.mujoco.realization import (
 )
 from icvs_mj.plants.mujoco.scene import (
     CASTER,
+    OBSTACLE,
     SceneIndex,
     build_scene,
     compile_scene,
@@ -431,6 +432,7 @@ class MuJoCoPlant:
         # [vehicle] is what is simulated: every MuJoCo vehicle is built from it
         try:
             self.spec = build_scene(scenario.q0(), [(o.center, o.radius) for o in scenario.obstacles],
+                                    moving_obstacles=[o.moving for o in scenario.obstacles],
                                     timestep=mj.timestep, integrator=mj.integrator,
                                     floor_friction=mj.floor_friction, torque_limit=mj.torque_limit,
                                     vehicle=scenario.vehicle,
@@ -504,8 +506,11 @@ class MuJoCoPlant:
         obst_r = s.obstacle_radii()
         rv = s.vehicle.envelope_radius
         ebar = s.spacing.error_bound
-        mon = Monitoring(rv, ebar, s.control.lambda_a, dt, mj.motor_no_load_speed,
-                         np.ascontiguousarray(s.obstacle_centers()), obst_r)
+        # the monitor checks against the obstacles where the controller sees them: one array, moved in place
+        mon = Monitoring(rv, ebar, s.control.lambda_a, dt, mj.motor_no_load_speed, controller.law.obstacles, obst_r)
+        moving = controller.obstacle_motion.moving
+        moving_k = np.array([k for k, o in enumerate(s.obstacles) if o.moving], dtype=int)
+        mocap = np.array([m.body_mocapid[m.body(OBSTACLE.format(k)).id] for k in moving_k], dtype=int)
         ls = LoopState.zeros(n, len(obst_r))
         ls.prev_yaw[:] = s.q0()[:, 2]
         ls.alpha[:] = controller.alpha0()
@@ -549,6 +554,9 @@ class MuJoCoPlant:
             ("t", ()), ("q", (n, 3)), ("qd", (n, 3)), ("alpha", (n,)), ("u", (n, 2)), ("wheel_slip", (n, 2)),
             ("lateral_slip", (n,)), ("chassis_pose", (n, 7)), ("wheel_angle", (n, 2)), ("W_beta_cum", (n,)),
             ("W_beta_ctrl_cum", (n,)), ("W_d_cum", (n,)))}
+        if moving:  # where the physics has the moving obstacles (placed one control period before a sample)
+            rec["obstacles"] = np.zeros((K, len(obst_r), 2))
+            obstacle_geoms = np.asarray(idx.obstacle_geom)
         events: list[Event] = []
         completed = True
         clamp_reported = False
@@ -566,6 +574,8 @@ class MuJoCoPlant:
             slip(q, qd, wheel_rate, self.vehicle.wheel_radius, self.vehicle.half_track, wslip, lat)
             rec["wheel_slip"][k_out] = wslip
             rec["lateral_slip"][k_out] = lat
+            if moving:
+                rec["obstacles"][k_out] = d.geom_xpos[obstacle_geoms, :2]
             k_out += 1
 
         start = time.perf_counter()
@@ -576,6 +586,9 @@ class MuJoCoPlant:
         try:
             for step in range(n_steps + 1):
                 t = d.time
+                if moving:  # the obstacles where they are now, for the controller, the monitor and the physics
+                    controller.move_obstacles(t)
+                    d.mocap_pos[mocap, :2] = controller.law.obstacles[moving_k]
                 if fused:
                     clamped = fused_step(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law, cwork,
                                          cmd.buffer, rdata, pert, mon, ls.buffer)
@@ -642,7 +655,8 @@ class MuJoCoPlant:
         arrays = assemble(s, controller, rec["t"][:K], rec["q"][:K], rec["qd"][:K], rec["alpha"][:K],
                           log.truncate(K), u=rec["u"][:K],
                           extra={k: rec[k][:K] for k in ("wheel_slip", "lateral_slip", "chassis_pose", "wheel_angle",
-                                                          "W_beta_cum", "W_beta_ctrl_cum", "W_d_cum")})
+                                                          "W_beta_cum", "W_beta_ctrl_cum", "W_d_cum", "obstacles")
+                                 if k in rec})
         stage_arrays, stage_events = pipeline.outputs()
         arrays.update(stage_arrays)
         events += stage_events

@@ -81,6 +81,7 @@ def build_scene(
     floor_margin: float = 15.0,
     vehicle=None,
     terrain: Sequence[tuple[Sequence[float], Sequence[float], float]] = (),
+    moving_obstacles: Sequence[bool] = (),
 ) -> mujoco.MjSpec:
     """Compose the scene for vehicles at ``poses`` among circular ``obstacles``.
 
@@ -91,6 +92,8 @@ def build_scene(
     floor_friction: sliding friction mu of the floor, which the wheels inherit (max rule, see module doc).
     torque_limit:   every wheel motor gets ctrlrange = forcerange = [-torque_limit, torque_limit] (N m).
     floor_margin:   the drawn floor extends this far (m) beyond the poses and obstacles.
+    moving_obstacles: per obstacle, whether it moves: a moving one is a mocap body ``obstacle<k>`` (infinite
+                    mass, vehicles hit it) that the plant places at every control step; others are static geoms.
     terrain:        sequence of ``(center_xy, size_xy, friction)``: friction patches ``terrain<k>``, thin static
                     boxes whose top lies ``TERRAIN_RISE`` above the floor, so that a wheel inside one rests on
                     it (and takes its friction) and one outside rests on the floor.
@@ -174,6 +177,11 @@ def build_scene(
         frame.attach_body(child.body(CHASSIS), vehicle_prefix(i), "")
 
     for k, (c, r) in enumerate(obstacles):
+        if k < len(moving_obstacles) and moving_obstacles[k]:
+            body = wb.add_body(name=OBSTACLE.format(k), mocap=True, pos=[c[0], c[1], obstacle_height / 2])
+            body.add_geom(name=OBSTACLE.format(k), type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                          size=[r, obstacle_height / 2, 0.0], rgba=[0.85, 0.45, 0.20, 1.0])
+            continue
         wb.add_geom(
             name=OBSTACLE.format(k),
             type=mujoco.mjtGeom.mjGEOM_CYLINDER,
