@@ -159,7 +159,7 @@ class Control:
 
     ``controller``: ``arc`` (τ_g + τ_s + τ_r), ``lqr`` (τ_g + τ_s + τ_L, Eq. 70) or ``nominal`` (τ_g only,
     the paper's time-varying runs).  ``robust_gain_cap`` and ``heading_offset`` are documented deviations
-    from the paper (defaults: off), see ``constraint_following``.
+    from the paper (defaults: off), see ``icvs_mj.control.controller``.
     """
 
     controller: Annotated[str, CONTROLLERS] = "arc"

@@ -7,7 +7,7 @@
 
   Frames.  The chassis body frame is the planar reference point of q = [x, y, psi]: its origin is the
   wheel-axle midpoint at wheel-centre height, x forward, y left, z up.  The scene composer
-  (icvs_mj/scene.py) attaches copies of body `chassis` at frames placed at [x, y, r] with yaw psi.  This
+  (icvs_mj/plants/mujoco/scene.py, which also sets the inertials from the scenario's [vehicle]) attaches copies of body `chassis` at frames placed at [x, y, r] with yaw psi.  This
   file on its own has no floor (the vehicle falls when simulated); it is here to be viewed and attached.
 
   Wheel sides (IMPORTANT).  In Eq. 68 the u^L column gives the yaw moment +l^w/r.  A positive torque on the
@@ -30,7 +30,7 @@
   Checked by tests/test_mujoco_vehicle.py with mj_fullM.
 
   Contacts.
-    Wheels: one sphere of radius r each (one clean contact; API-NOTES section 6), plus a visual-only
+    Wheels: one sphere of radius r each (one clean contact, where a cylinder makes two rim contacts that scrub in turns), plus a visual-only
       cylinder.  Contact parameters of two geoms of equal priority combine as: friction = element-wise
       maximum, condim = maximum, solref/solimp = solmix-weighted average.  The wheel friction is tiny
       (0.001) so the floor's friction, set per scenario by the scene composer, is the one that acts; the

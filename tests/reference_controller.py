@@ -156,7 +156,7 @@ def reference_control(scenario, controller_name, t, q, qd, alpha, reference):
     mu = h2p @ (-h1 - c.Kd * xid - c.Kp * xi) + (np.eye(3 * n) - h2p @ h2) @ nu  # Eq. 30
     tau_g1 = M @ Gamma + Cqd
     tau_g2 = M @ chi @ mu
-    At = np.linalg.pinv(A)  # = Aᵀ(AAᵀ)⁻¹ for this A ("A^inv", PAPER-NOTES)
+    At = np.linalg.pinv(A)  # = Aᵀ(AAᵀ)⁻¹ for this A ("A^inv", docs/paper-readings.md)
     zero = np.zeros(3 * n)
     alpha_dot = np.zeros(n)
     if controller_name == "nominal":

@@ -1,7 +1,7 @@
 """The MJCF vehicle, the scene composer and the contact physics against closed forms.
 
 Ref: Table 1 of the paper (m = 50 kg, I = 12.5 kg m^2, l = 0.30 m, r = 0.08 m, l^w = 0.35 m), Eq. 65 and 68;
-PAPER-NOTES "The reduced model has sign errors" and "Wheel sides".  Run with ``-s`` to see the recorded
+docs/paper-readings.md, "The reduced model has sign errors" and "Wheel sides".  Run with ``-s`` to see the recorded
 figures (slip, acceleration errors, the paper model's deviation).
 """
 
@@ -93,7 +93,7 @@ def test_every_model_compiles():
 def test_vehicle_xml_names_and_motors():
     model = mujoco.MjModel.from_xml_path(str(vehicle_spec_path()))
     assert model.jnt_type[model.joint("root").id] == mujoco.mjtJoint.mjJNT_FREE
-    # u_L drives the wheel at y = -l^w, u_R the one at y = +l^w (PAPER-NOTES "Wheel sides")
+    # u_L drives the wheel at y = -l^w, u_R the one at y = +l^w (docs/paper-readings.md, "Wheel sides")
     for act, body, y in (("u_L", "wheel_L", -0.35), ("u_R", "wheel_R", 0.35)):
         a = model.actuator(act)
         joint = a.trnid[0]

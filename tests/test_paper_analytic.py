@@ -43,7 +43,7 @@ def test_arc_beats_lqr(paper_runs):
 
 
 def test_table4_means_near_the_paper(paper_runs):
-    """PAPER-NOTES: with its readings the mean W^β lands within 5 % of Table 4 (LQR 0.308125, ARC-4 0.084882)."""
+    """docs/paper-readings.md: with its readings the mean W^β lands within 5 % of Table 4 (LQR 0.308125, ARC-4 0.084882)."""
     assert paper_runs["lqr"][1]["W_beta_mean"] == pytest.approx(0.308125, rel=0.05)
     assert paper_runs["arc"][1]["W_beta_mean"] == pytest.approx(0.084882, rel=0.05)
 

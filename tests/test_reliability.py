@@ -51,7 +51,7 @@ def strict_json(path: Path):
 
 
 def rrd_events(path: Path) -> list[str]:
-    """The TextLog lines of the recording's ``events`` entity (see API-NOTES section 11)."""
+    """The TextLog lines of the recording's ``events`` entity (RrdReader chunks)."""
     from rerun.chunk import RrdReader
 
     texts = []

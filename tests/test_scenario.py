@@ -345,7 +345,7 @@ ERROR_CASES = [
     ),
     # geometry of the initial state
     (
-        "ring-infeasible",  # PAPER-NOTES: d_f(0) = 5.5 with ē = 2 is infeasible for pair 4-1 (3.32 m)
+        "ring-infeasible",  # docs/paper-readings.md: d_f(0) = 5.5 with ē = 2 is infeasible for pair 4-1 (3.32 m)
         _edit(("spacing.profile", "cosine"), ("spacing.amplitude", 1.5), ("spacing.frequency", 1.0)),
         ["vehicles.poses[3] and vehicles.poses[0]", "3.324", "d_f(0) = 5.5", "spacing.error_bound = 2"],
     ),

@@ -372,7 +372,7 @@ DISCUSSION = """## What differs between the plants, and why
   controller's accelerations exactly (every constraint promise holds to solver tolerance), while on MuJoCo the
   controller runs through a realization (`lookahead` by default: the paper's planar machinery on control points
   0.3 m ahead of the axle, bounds tightened by the offset, the exact nonholonomic model to wheel torques; see
-  `icvs_mj/realization.py`).
+  `icvs_mj/plants/mujoco/realization.py`).
 - **W^β is one to two orders of magnitude larger on MuJoCo.** Eq. 72 measures the heading against
   ψ^a = atan2(f). A wheeled vehicle has to point along its velocity, while f of the front vehicle points at the
   shared attraction point behind it for long stretches, and |f| → 0 makes atan2(f) flip by ≈ π. The report

@@ -39,7 +39,7 @@ TERRAIN_THICKNESS = 0.02
 
 # qvel offsets, inside one free joint, of the planar coordinates q = [x, y, psi]: the linear part is the
 # world-frame velocity of the body origin, the angular part is in the body frame, so index 5 is the yaw
-# rate while the chassis is level (API-NOTES section 4).
+# rate while the chassis is level (the free joint: linear velocity in the world frame, angular in the body frame).
 PLANAR_DOF_OFFSETS = (0, 1, 5)
 
 
@@ -168,7 +168,7 @@ def build_scene(
 
     path = vehicle_spec_path()
     for i, (x, y, psi) in enumerate(poses):
-        # Attaching is by reference, so every copy needs its own child spec (API-NOTES section 1).
+        # Attaching is by reference, so every copy needs its own child spec (MjSpec.attach).
         child = mujoco.MjSpec.from_file(str(path))
         if vehicle is not None:
             configure_vehicle(child, vehicle)
