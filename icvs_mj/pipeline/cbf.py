@@ -36,9 +36,10 @@ acceleration w moves h's equilibrium to -|w|/γ²: the bound is crossed by that 
 
 **Never silent.**  The nominal command is returned exactly (bit for bit) when it satisfies every row.  Else
 the QP is solved (``filter.solver``) and its solution is checked against every row (``filter.tolerance``).
-When the QP is infeasible, or the solver fails, the fallback is the least-violation QP: every row gets a
-slack s ≥ 0, the wheel-torque rows at weight 1 (relaxed first) and the CBF rows at ``filter.slack_weight``;
-it is always feasible.  (Should that fail too, the nominal τ is applied.)  Either is an event
+When the QP is infeasible, or the solver fails, the fallback is the least-violation QP: every CBF row gets a
+slack s ≥ 0 at ``filter.slack_weight``, and the wheel-torque rows stay hard (the wheels can give no more; the
+command that zeroes every wheel torque satisfies them, so it is feasible).  Only if that fails are the
+torque rows relaxed too (weight 1).  (Should that fail too, the nominal τ is applied.)  Either is an event
 (``filter_infeasible`` at the start of each infeasible stretch, naming the most violated row and by how
 much) and a flag in the per-call records (``records``): time, whether the command changed, by how much
 (max_i ‖τ_i - τ_nom,i‖), whether the QP was infeasible, and the largest row violation of what was applied.
@@ -316,8 +317,27 @@ class CBFFilter(Stage):
         return x, tau, True, infeasible, viol, rows
 
     def least_violation(self, rows: Rows):
-        """The fallback: min ½‖x‖² + ½ Σ w_k s_k² s.t. G x - s ≤ c, s ≥ 0 (always feasible)."""
+        """The fallback: min ½‖x‖² + ½ Σ w_k s_k² s.t. G x - s ≤ c, s ≥ 0, with the wheel-torque rows kept hard
+        (s = 0: the wheels can give no more, and x = the command that makes every wheel torque zero satisfies
+        them, so the problem stays feasible); only if that fails are the torque rows relaxed too."""
+        if np.any(rows.is_torque):
+            hard = self._least_violation(rows, hard_torque=True)
+            if hard is not None:
+                return hard
+        return self._least_violation(rows, hard_torque=False)
+
+    def _least_violation(self, rows: Rows, hard_torque: bool):
         m, nx = rows.G.shape
+        if hard_torque:
+            soft = ~np.asarray(rows.is_torque)
+            G_soft, c_soft = rows.G[soft], rows.c[soft]
+            ms = int(soft.sum())
+            H = np.diag(np.concatenate([np.ones(nx), np.full(ms, self.config.slack_weight)]))
+            A = np.block([[G_soft, -np.eye(ms)], [np.zeros((ms, nx)), -np.eye(ms)],
+                          [rows.G[~soft], np.zeros((m - ms, ms))]])
+            b = np.concatenate([c_soft, np.zeros(ms), rows.c[~soft]])
+            z, ok = self.solve(H, np.zeros(nx + ms), A, b)
+            return z[:nx] if ok and np.all(np.isfinite(z)) else None
         w = np.where(rows.is_torque, TORQUE_SLACK_WEIGHT, self.config.slack_weight)
         H = np.diag(np.concatenate([np.ones(nx), w]))
         A = np.block([[rows.G, -np.eye(m)], [np.zeros((m, nx)), -np.eye(m)]])
