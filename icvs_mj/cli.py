@@ -341,7 +341,7 @@ def _add_family(sub):
     p.add_argument("--disturbance", default="1", help="Table 2 amplitude factors, comma list (default 1)")
     p.add_argument("--mass-variation", default="0.06", help="Eq. 69 amplitudes, comma list (default 0.06)")
     p.add_argument("--friction", default="1", help="MuJoCo floor friction values, comma list (default 1)")
-    p.add_argument("--obstacles", default="paper", help="paper, moved, none; comma list (default paper)")
+    p.add_argument("--obstacles", default="paper", help="paper, moved, clear (room for the ring), none; comma list (default paper)")
     p.add_argument("--plant", default="mujoco", help="plants, comma list (default mujoco)")
     p.add_argument("--controller", default="arc,lqr", help="controllers, comma list (default arc,lqr)")
     p.add_argument("--horizon", type=float, default=None, help="s (default the scenario's 60 s)")

@@ -127,6 +127,17 @@ MODEL_VARIANTS = Registry("model variant", {"paper": (1.0, 1.0), "rigid": (-1.0,
                                 "rigid": "the rigid-body correction M23 = M32 = -mℓ cos ψ",
                                 "point": "M = diag(m, m, I), C q̇ = 0 (not the paper's)"})
 
+#: ``apf.attraction``: where Eq. 6's attraction pulls each vehicle (``control.guidance``); the code the kernel takes
+ATTRACTIONS = Registry("attraction", {"point": 0, "slots": 1, "polygon": 2}, docs={
+    "point": "every vehicle to the one point p_a (Eq. 6, the paper)",
+    "slots": "vehicle i to its own slot p_a + R(ψ_ref) s_i, s_i its start offset from the swarm's centroid (not the paper's)",
+    "polygon": "vehicle i to its vertex of the regular N-gon of adjacent distance d_f around p_a (not the paper's)"})
+
+#: ``apf.cohesion``: which pairs Eq. 8's upper-bound (cohesion) term pulls together; the code the kernel takes
+COHESIONS = Registry("cohesion", {"all": 0, "adjacent": 1}, docs={
+    "all": "every pair farther than d̄ (Eq. 8's sum over all j, the paper)",
+    "adjacent": "only ring neighbours (i, i+1 mod N): a ring wider than d̄ is not pulled in (not the paper's)"})
+
 #: ``simulation.solver``: the analytic plant's stiff scipy integrator
 SOLVERS = Registry("solver", {"BDF": "scipy.integrate:BDF", "Radau": "scipy.integrate:Radau",
                               "LSODA": "scipy.integrate:LSODA"}, lazy=True,
@@ -184,5 +195,5 @@ QP_SOLVERS = Registry("QP solver", {"daqp": "icvs_mj.pipeline.qp:solve_daqp",
     "clarabel": "interior point, sparse"})
 
 __all__ = ["Registry", "UnknownNameError", "did_you_mean", "CONTROLLERS", "SPACING_PROFILES", "MODEL_VARIANTS",
-           "SOLVERS", "INTEGRATORS", "REALIZATIONS", "SATURATIONS", "DISTURBANCE_KINDS", "PLANTS", "SENSING",
+           "SOLVERS", "INTEGRATORS", "REALIZATIONS", "ATTRACTIONS", "COHESIONS", "SATURATIONS", "DISTURBANCE_KINDS", "PLANTS", "SENSING",
            "COMMUNICATION", "FILTERS", "QP_SOLVERS"]

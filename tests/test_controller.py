@@ -163,6 +163,160 @@ def test_apf_time_derivative_matches_finite_differences(paper_scenario):
         np.testing.assert_allclose(fd, fd_num, rtol=1e-6, atol=1e-7 * max(1.0, np.abs(fd).max()))
 
 
+def _slot_scenario(base, attraction, n=6, feedforward=0.0, slot_turn=1.0):
+    s = ring_scenario(base, n)
+    return dataclasses.replace(s, apf=dataclasses.replace(s.apf, attraction=attraction, feedforward=feedforward,
+                                                          slot_turn=slot_turn),
+                               obstacles=(),
+                               spacing=dataclasses.replace(s.spacing, profile="cosine", amplitude=0.8,
+                                                           frequency=0.7))
+
+
+@pytest.mark.parametrize("attraction,feedforward,turn", [("slots", 0.0, 1.0), ("polygon", 1.0, 0.6),
+                                                         ("slots", 0.0, 0.0), ("point", 1.0, 1.0)])
+def test_slot_attraction_time_derivative_matches_finite_differences(paper_scenario, attraction, feedforward, turn):
+    """ḟ with each vehicle attracted to its own slot p_a + σ R(ψ_ref - ψ_ref(0)) s_i (turning with the curve,
+    scaled with d_f(t)) and with the feedforward φ ṗ_a: the kernel's exact ḟ against a 4th-order central
+    difference of f along (t, q + t q̇)."""
+    from icvs_mj.control.controller import work_views
+
+    sc = _slot_scenario(paper_scenario, attraction, feedforward=feedforward, slot_turn=turn)
+    ctrl = Controller(sc)
+    rng = np.random.default_rng(5)
+    for t in (0.3, 7.0, 13.5, 22.0, 41.0):  # on the curve's bends (ψ̇_ref ≠ 0) and with σ̇ ≠ 0
+        _, q, qd, alpha = admissible_state(sc, ctrl, rng, t=t, spread=0.6)
+        ctrl(t, q, qd, alpha)
+        fd = work_views(ctrl.work, sc.n_vehicles).fd.copy()
+        h = 1e-5
+
+        def f_at(s):
+            qs = q.copy()
+            qs[:, :2] += s * qd[:, :2]
+            return ctrl(t + s, qs, qd, alpha).f.copy()
+
+        fd_num = (8 * (f_at(h) - f_at(-h)) - (f_at(2 * h) - f_at(-2 * h))) / (12 * h)
+        np.testing.assert_allclose(fd, fd_num, rtol=1e-6, atol=1e-7 * max(1.0, np.abs(fd).max()))
+
+
+def test_slot_targets_are_the_formation_around_p_a(paper_scenario):
+    """At t = 0 the slots are the start shape (``slots``) or the regular polygon of adjacent d_f(0)
+    (``polygon``), centred on p_a; later the same shape, turned by the curve's tangent and scaled by σ."""
+    from icvs_mj.control.controller import work_views
+    from icvs_mj.control.reference import attraction_heading
+
+    for attraction in ("slots", "polygon"):
+        sc = _slot_scenario(paper_scenario, attraction, n=5)
+        ctrl = Controller(sc)
+        q, qd = sc.q0(), np.zeros((5, 3))
+        for t in (0.0, 17.0):
+            ctrl(t, q, qd)
+            tgt = work_views(ctrl.work, 5).tgt
+            pa = ctrl.reference(t)[0]
+            np.testing.assert_allclose(tgt.mean(axis=0), pa, atol=1e-12)
+            df = ctrl.reference_distance(t)[0]
+            adj = np.linalg.norm(tgt - np.roll(tgt, -1, axis=0), axis=1)
+            start = np.linalg.norm(q[:, :2] - np.roll(q[:, :2], -1, axis=0), axis=1)
+            if attraction == "polygon":
+                np.testing.assert_allclose(adj, df, rtol=1e-12)
+                continue
+            np.testing.assert_allclose(adj, start * df / ctrl.reference_distance(0.0)[0], rtol=1e-12)
+            dpsi = attraction_heading(t, ctrl.reference.table)[0] - attraction_heading(0.0, ctrl.reference.table)[0]
+            r0 = (q[0, :2] - q[:, :2].mean(axis=0)) * df / ctrl.reference_distance(0.0)[0]
+            rot = np.array([[math.cos(dpsi), -math.sin(dpsi)], [math.sin(dpsi), math.cos(dpsi)]])
+            np.testing.assert_allclose(tgt[0] - pa, rot @ r0, atol=1e-12)
+    # the point attraction (the paper) is p_a for every vehicle
+    ctrl = Controller(paper_scenario)
+    ctrl(5.0, paper_scenario.q0(), np.zeros_like(paper_scenario.q0()))
+    np.testing.assert_array_equal(work_views(ctrl.work, 4).tgt, np.tile(ctrl.reference(5.0)[0], (4, 1)))
+
+
+def test_held_repulsion_pushes_inside_the_bound_and_its_derivative_is_exact(paper_scenario):
+    """``apf.repulsion_hold`` δ: inside d̲ + δ (and d̲_o + δ) the push keeps the magnitude it has at d̲ + δ,
+    outside it is Eq. 8 as printed; ḟ against a central difference on both sides of d̲ + δ."""
+    a = APFGains.from_scenario(paper_scenario.apf)._replace(k_a=0.0, repulsion_hold=0.3)
+    paper = a._replace(repulsion_hold=0.0)
+    obst = np.array([[0.0, -30.0]])
+    pushes = {}
+    rng = np.random.default_rng(2)
+    for d in (0.8, 1.5, 2.1, 2.29, 2.31, 3.0, 4.0, 29.0 - 4.1, 29.0 - 3.0):
+        p = np.array([[0.0, 0.0], [d, 0.0]])
+        pd = rng.normal(0, 0.5, (2, 2))
+        f, fd = np.zeros_like(p), np.zeros_like(p)
+        apf_guidance(p, pd, np.zeros(2), np.zeros(2), np.zeros((0, 2)), a, f, fd)
+        pushes[d] = np.linalg.norm(f[0])
+        if d >= 2.3:
+            fp, _ = np.zeros_like(p), np.zeros_like(p)
+            apf_guidance(p, pd, np.zeros(2), np.zeros(2), np.zeros((0, 2)), paper, fp, _)
+            np.testing.assert_array_equal(f, fp)
+
+        def f_at(s, p=p, pd=pd):
+            out, dummy = np.zeros_like(p), np.zeros_like(p)
+            apf_guidance(p + s * pd, pd, np.zeros(2), np.zeros(2), np.zeros((0, 2)), a, out, dummy)
+            return out
+
+        h = 1e-6
+        np.testing.assert_allclose(fd, (f_at(h) - f_at(-h)) / (2 * h), rtol=1e-5, atol=1e-6 * max(1, abs(fd).max()))
+    hold_push = pushes[2.29]
+    assert hold_push > 100.0  # the pole's push near d̲, not zero
+    for d in (0.8, 1.5, 2.1):
+        assert pushes[d] == pytest.approx(hold_push, rel=1e-12)
+    # an obstacle: a vehicle 3 m from its centre (inside d̲_o = 4) is pushed away, as hard as at d̲_o + δ
+    for d_o in (3.0, 4.29):
+        p = np.array([[0.0, -30.0 + d_o]])
+        f, fd = np.zeros_like(p), np.zeros_like(p)
+        apf_guidance(p, np.zeros_like(p), np.zeros(2), np.zeros(2), obst, a, f, fd)
+        assert f[0, 1] > 10.0
+
+
+def test_adjacent_cohesion_pulls_only_ring_neighbours(paper_scenario):
+    """``apf.cohesion = "adjacent"``: Eq. 8's pull beyond d̄ acts on ring neighbours only, so a regular 12-ring of
+    side 4 m (opposite pairs 15.5 m apart) is not pulled toward its centre; ḟ stays exact."""
+    sc = ring_scenario(paper_scenario, 12)
+    allp = APFGains.from_scenario(sc.apf)._replace(k_a=0.0)
+    adj = APFGains.from_scenario(dataclasses.replace(sc.apf, cohesion="adjacent"))._replace(k_a=0.0)
+    assert adj.cohesion == 1.0 and allp.cohesion == 0.0
+    p = sc.q0()[:, :2].copy()
+    centre = p.mean(axis=0)
+    none = np.zeros((0, 2))
+    f_all, f_adj, fd = np.zeros_like(p), np.zeros_like(p), np.zeros_like(p)
+    apf_guidance(p, np.zeros_like(p), np.zeros(2), np.zeros(2), none, allp, f_all, fd)
+    apf_guidance(p, np.zeros_like(p), np.zeros(2), np.zeros(2), none, adj, f_adj, fd)
+    radial = lambda f: np.einsum("ij,ij->i", f, (p - centre) / np.linalg.norm(p - centre, axis=1)[:, None])  # noqa: E731
+    assert np.all(radial(f_all) < -15.0)  # the paper's sum over all pairs: ~20 m/s toward the centre
+    assert np.all(radial(f_adj) > 0.0) and np.abs(f_adj).max() < 0.5  # only the neighbours' mild repulsion
+    # a stretched ring: neighbours beyond d̄ are still pulled together
+    p2 = centre + 2.0 * (p - centre)
+    apf_guidance(p2, np.zeros_like(p), np.zeros(2), np.zeros(2), none, adj, f_adj, fd)
+    assert np.all(radial(f_adj) < 0.0)
+    rng = np.random.default_rng(4)
+    pd = rng.normal(0, 0.7, p.shape)
+    p3 = p2 + rng.normal(0, 0.5, p.shape)
+
+    def f_at(s):
+        out, dummy = np.zeros_like(p), np.zeros_like(p)
+        apf_guidance(p3 + s * pd, pd, np.zeros(2), np.zeros(2), none, adj, out, dummy)
+        return out
+
+    f, fd = np.zeros_like(p), np.zeros_like(p)
+    apf_guidance(p3, pd, np.zeros(2), np.zeros(2), none, adj, f, fd)
+    h = 1e-5
+    fd_num = (8 * (f_at(h) - f_at(-h)) - (f_at(2 * h) - f_at(-2 * h))) / (12 * h)
+    np.testing.assert_allclose(fd, fd_num, rtol=1e-6, atol=1e-7 * max(1.0, np.abs(fd).max()))
+
+
+def test_reference_heading_rate_matches_finite_differences(paper_scenario):
+    from icvs_mj.control.reference import attraction_heading
+
+    ref = ReferenceCurve.from_scenario(paper_scenario.reference).table
+    h = 1e-4
+    for t in np.linspace(0.5, 55.0, 12):
+        psi, psid = attraction_heading(float(t), ref)
+        num = (attraction_heading(float(t) + h, ref)[0] - attraction_heading(float(t) - h, ref)[0]) / (2 * h)
+        assert psid == pytest.approx(num, rel=1e-5, abs=1e-8)
+        vx, vy = ReferenceCurve.from_scenario(paper_scenario.reference)(float(t))[1]
+        assert psi == pytest.approx(math.atan2(vy, vx), abs=1e-12)
+
+
 def test_apf_repulsion_and_cohesion_signs(paper_scenario):
     """Two vehicles closer than d̄ push apart, farther than d̄ pull together; zero inside d̲ (as printed)."""
     a = paper_scenario.apf

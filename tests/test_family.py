@@ -82,19 +82,39 @@ def _safety(result, s):
 RING_HORIZON = 14.0
 
 
+def formation_options(s):
+    """The named options that make the rings of N ≥ 6 hold on MuJoCo (docs/mujoco-vehicle.md, section 7.3):
+    each vehicle attracted to its own slot, Eq. 8's cohesion on ring neighbours only, the repulsion held
+    inside d̲ + 0.3 m, and demand shaping at ρ = 0.8."""
+    return dataclasses.replace(
+        s, apf=dataclasses.replace(s.apf, attraction="slots", cohesion="adjacent", repulsion_hold=0.3),
+        mujoco=dataclasses.replace(s.mujoco, traction_utilisation=0.8))
+
+
+# N = 8 and 12 run on the ``clear`` obstacles: the paper's curve passes 6 m from each obstacle centre, which
+# leaves no room for a ring of circumradius ≥ 4 m (N ≥ 6) outside d̲_o = 4 m (docs/family.md: with these
+# options rings of N ≥ 6 touch an obstacle on the paper's course at 14-51 s)
 @pytest.mark.parametrize("controller", ["arc", "lqr"])
-@pytest.mark.parametrize("n", [3, 5, pytest.param(8, marks=pytest.mark.xfail(
-    strict=True, reason="measured limit (issue 11): the shared attraction point crumples the ring and two "
-                        "non-adjacent vehicles meet at ~6-8 s; the ring barrier bounds only adjacent pairs")),
-                               pytest.param(12, marks=pytest.mark.xfail(strict=True, reason="as N = 8"))])
-def test_mujoco_ring_family_keeps_every_pair_apart(n, controller):
-    s = family_scenario(Member(n), horizon=RING_HORIZON)
+@pytest.mark.parametrize("n,obstacles", [(3, "paper"), (5, "paper"), (8, "clear"), (12, "clear")])
+def test_mujoco_ring_family_keeps_every_pair_apart(n, obstacles, controller):
+    s = formation_options(family_scenario(Member(n, obstacles=obstacles), horizon=RING_HORIZON))
     r = simulate(s, "mujoco", controller)
     completed, pair_min, adj_min, adj_max = _safety(r, s)
     assert completed, [e.message for e in r.events]
     assert not any(e.kind == "collision" for e in r.events)
     assert pair_min > 2 * s.vehicle.envelope_radius
     assert s.apf.d_min < adj_min and adj_max < s.apf.d_max
+    assert float(np.nanmin(r.arrays["d_obs"])) > s.apf.do_min
+
+
+@pytest.mark.xfail(strict=True, reason="measured limit (issue 11): with the paper's guidance (one attraction point, "
+                                       "Eq. 8's cohesion over every pair) an 8-ring is pulled toward its centre "
+                                       "and two non-adjacent vehicles meet (5.3 s); formation_options() holds it")
+def test_mujoco_ring_of_8_with_the_paper_guidance_fails():
+    s = family_scenario(Member(8, obstacles="clear"), horizon=RING_HORIZON)
+    r = simulate(s, "mujoco", "arc")
+    completed, pair_min, adj_min, adj_max = _safety(r, s)
+    assert completed and pair_min > 2 * s.vehicle.envelope_radius and s.apf.d_min < adj_min and adj_max < s.apf.d_max
 
 
 def test_low_friction_commands_stay_inside_the_friction_circle_and_wheels_roll():
@@ -121,8 +141,14 @@ def test_low_friction_commands_stay_inside_the_friction_circle_and_wheels_roll()
     assert worst <= 1.0 + 1e-6
 
 
+@pytest.mark.parametrize("formation", [False, True])
 @pytest.mark.parametrize("n", [3, 5, 8, 12])
-def test_analytic_plant_completes_the_family(n):
+def test_analytic_plant_completes_the_family(n, formation):
     s = family_scenario(Member(n, disturbance=2.0), horizon=6.0)
+    if formation:
+        s = formation_options(s)
     r = simulate(s, "analytic", "arc")
     assert r.meta["completed"], [e.message for e in r.events]
+    if formation:  # the same options keep every pair apart on the reduced model too
+        completed, pair_min, adj_min, adj_max = _safety(r, s)
+        assert pair_min > s.apf.d_min and s.apf.d_min < adj_min and adj_max < s.apf.d_max

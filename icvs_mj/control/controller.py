@@ -32,10 +32,17 @@ from numba import njit
 
 from icvs_mj.control.barrier import ring_barrier, transformed_constraint_input
 from icvs_mj.control.fastcall import entry_point
-from icvs_mj.control.guidance import APFGains, apf_guidance, desired_heading
+from icvs_mj.control.guidance import (
+    APFGains,
+    FormationSlots,
+    apf_guidance_to,
+    desired_heading,
+    formation_slots,
+    formation_targets,
+)
 from icvs_mj.control.heading import heading_constraint
 from icvs_mj.control.model import ReducedModel, mass_multiply, mass_solve, velocity_terms
-from icvs_mj.control.reference import ReferenceCurve, ReferenceTable, attraction_point
+from icvs_mj.control.reference import ReferenceCurve, ReferenceTable, attraction_heading, attraction_point
 from icvs_mj.control.spacing import SpacingProfile, reference_distance
 from icvs_mj.control.traction import shape_demands
 from icvs_mj.registry import CONTROLLERS
@@ -67,7 +74,7 @@ class ControlGains(NamedTuple):
 #: ReducedModel, APFGains, SpacingProfile and the reference table's scalars, each prefixed by its part.  A
 #: compiled call unboxes one array instead of forty numbers (see ``ControlLaw``).
 LAW_PARTS = {"gains": ControlGains, "model": ReducedModel, "apf": APFGains, "spacing": SpacingProfile,
-             "reference": ReferenceTable}
+             "reference": ReferenceTable, "formation": FormationSlots}
 LAW_DTYPE = np.dtype([(f"{part}_{name}", "i8" if (part, name) in {("gains", "controller"), ("spacing", "kind")}
                        else "?" if (part, name) == ("gains", "heading_nullspace") else "f8")
                       for part, cls in LAW_PARTS.items() for name in cls._fields
@@ -89,12 +96,16 @@ class ControlLaw(NamedTuple):
     ref_dcoeffs: np.ndarray
     obstacles: np.ndarray
     traction: np.ndarray  # ``icvs_mj.control.traction.traction_constants``; empty = no demand shaping (the paper)
+    slots: np.ndarray  # (N, 2) formation slots s_i of ``apf.attraction``; (0, 2) = Eq. 6's one point p_a (the paper)
 
     @classmethod
     def build(cls, gains: ControlGains, model: ReducedModel, apf: APFGains, spacing: SpacingProfile,
-              reference: ReferenceTable, obstacles: np.ndarray, traction: np.ndarray | None = None) -> ControlLaw:
+              reference: ReferenceTable, obstacles: np.ndarray, traction: np.ndarray | None = None,
+              slots: np.ndarray | None = None, formation: FormationSlots | None = None) -> ControlLaw:
         params = np.zeros(1, dtype=LAW_DTYPE)
-        parts = {"gains": gains, "model": model, "apf": apf, "spacing": spacing, "reference": reference}
+        formation = FormationSlots(0.0, 1.0, 0.0) if formation is None else formation
+        parts = {"gains": gains, "model": model, "apf": apf, "spacing": spacing, "reference": reference,
+                 "formation": formation}
         for part, value in parts.items():
             for name in type(value)._fields:
                 key = f"{part}_{name}"
@@ -102,7 +113,8 @@ class ControlLaw(NamedTuple):
                     params[key] = getattr(value, name)
         return cls(params, reference.xs, reference.dxs, reference.coeffs, reference.dcoeffs,
                    np.ascontiguousarray(obstacles, dtype=float).reshape(-1, 2),
-                   np.zeros(0) if traction is None else np.ascontiguousarray(traction, dtype=float))
+                   np.zeros(0) if traction is None else np.ascontiguousarray(traction, dtype=float),
+                   np.zeros((0, 2)) if slots is None else np.ascontiguousarray(slots, dtype=float).reshape(-1, 2))
 
     def _part(self, part: str):
         cls = LAW_PARTS[part]
@@ -131,6 +143,10 @@ class ControlLaw(NamedTuple):
     def reference(self) -> ReferenceTable:
         return self._part("reference")
 
+    @property
+    def formation(self) -> FormationSlots:
+        return self._part("formation")
+
 
 @njit(cache=True, inline="always")
 def gains_of(law) -> ControlGains:
@@ -151,7 +167,8 @@ def model_of(law) -> ReducedModel:
 def apf_of(law) -> APFGains:
     p = law.params[0]
     return APFGains(p.apf_k_a, p.apf_k_v, p.apf_k_v_bar, p.apf_d_min, p.apf_d_max, p.apf_k_o, p.apf_do_min,
-                    p.apf_do_max)
+                    p.apf_do_max, p.apf_repulsion_hold,
+                    p.apf_feedforward, p.apf_cohesion)
 
 
 @njit(cache=True, inline="always")
@@ -166,6 +183,12 @@ def reference_of(law) -> ReferenceTable:
     p = law.params[0]
     return ReferenceTable(p.reference_speed, p.reference_length, p.reference_ds, law.ref_xs, law.ref_dxs,
                           law.ref_coeffs, law.ref_dcoeffs)
+
+
+@njit(cache=True, inline="always")
+def formation_of(law) -> FormationSlots:
+    p = law.params[0]
+    return FormationSlots(p.formation_psi0, p.formation_df0, p.formation_turn)
 
 
 @njit(cache=True, inline="always")
@@ -259,11 +282,14 @@ class ControlWork(NamedTuple):
     d_rest: np.ndarray  # (N, 2) ... of the rest
     frac: np.ndarray  # (N, 3) the fractions (σ, s1, s2) that fitted (``traction.shape_demands``)
     cut: np.ndarray  # (1,) vehicles whose barrier part did not fit this evaluation
+    tgt: np.ndarray  # (N, 2) each vehicle's attraction target (p_a, or its slot: ``guidance.formation_targets``)
+    tgtd: np.ndarray  # (N, 2) ... and its velocity
+    padd: np.ndarray  # (2,) p̈_a (``apf.feedforward``)
 
 
 def work_size(n: int) -> int:
     """Length of the flat buffer behind a :class:`ControlWork` for N vehicles (``work_views``' layout)."""
-    return 5 + 47 * n
+    return 7 + 51 * n
 
 
 @njit(cache=True)
@@ -297,13 +323,17 @@ def work_views(buf, n):
     d_rest, k = take(buf, k, 2 * n)
     frac, k = take(buf, k, 3 * n)
     cut, k = take(buf, k, 1)
+    tgt, k = take(buf, k, 2 * n)
+    tgtd, k = take(buf, k, 2 * n)
+    padd, k = take(buf, k, 2)
     if k != buf.shape[0]:
         raise ValueError("control work buffer of the wrong length")
     return ControlWork(pa, pad, fd.reshape((n, 2)), gamma_p.reshape((n, 2)), gamma_psi, psid_a, nu.reshape((n, 2)),
                        cq.reshape((n, 3)), ks, kr, u.reshape((n, 2)), ddot, kappa, xid, dxi, ddxi, edot,
                        mu.reshape((n, 2)), h1, solve.reshape((8, n)), nu_zero.reshape((n, 2)),
                        nu_safe.reshape((n, 2)), nu_rest.reshape((n, 2)), acc_b.reshape((n, 2)),
-                       d_safe.reshape((n, 2)), d_rest.reshape((n, 2)), frac.reshape((n, 3)), cut)
+                       d_safe.reshape((n, 2)), d_rest.reshape((n, 2)), frac.reshape((n, 3)), cut,
+                       tgt.reshape((n, 2)), tgtd.reshape((n, 2)), padd)
 
 
 @njit(cache=True, inline="always")
@@ -343,11 +373,29 @@ def control_kernel(t, q, qd, alpha, law, scratch, out_buffer):
     pad[0] = pavx
     pad[1] = pavy
     df, dfd, dfdd = reference_distance(t, spacing_of(law))
+    tgt, tgtd = work.tgt, work.tgtd
+    apf = apf_of(law)
+    padd = work.padd
+    padd[0] = 0.0
+    padd[1] = 0.0
+    if law.slots.shape[0] > 0 or apf.feedforward != 0.0:
+        psi_ref, psid_ref = attraction_heading(t, reference_of(law))
+        # p̈_a = |ṗ_a| ψ̇_ref h⊥(ψ_ref): the arc-length speed is constant along the curve
+        vel = math.sqrt(pavx * pavx + pavy * pavy)
+        padd[0] = -vel * psid_ref * math.sin(psi_ref)
+        padd[1] = vel * psid_ref * math.cos(psi_ref)
+    if law.slots.shape[0] > 0:
+        # apf.attraction = slots / polygon: each vehicle's own slot, turned with the curve and scaled with d_f
+        form = formation_of(law)
+        formation_targets(pa, pad, form.turn * (psi_ref - form.psi0), form.turn * psid_ref, df / form.df0,
+                          dfd / form.df0, law.slots, tgt, tgtd)
+    else:
+        formation_targets(pa, pad, 0.0, 0.0, 1.0, 0.0, law.slots, tgt, tgtd)
 
     p = q[:, :2]
     pd = qd[:, :2]
     fd = work.fd
-    apf_guidance(p, pd, pa, pad, law.obstacles, apf_of(law), f, fd)
+    apf_guidance_to(p, pd, tgt, tgtd, pad, padd, law.obstacles, apf, f, fd)
 
     gamma_p = work.gamma_p
     nu = work.nu
@@ -400,8 +448,10 @@ def control_kernel(t, q, qd, alpha, law, scratch, out_buffer):
         nx = -g.lambda_a * (pd[i, 0] - f[i, 0])
         ny = -g.lambda_a * (pd[i, 1] - f[i, 1])
         # the rest of ν beside damping, repulsion and the heading feedback: the attraction λ_a f^a
-        rx = g.lambda_a * apf_k_a * (pax - p[i, 0])
-        ry = g.lambda_a * apf_k_a * (pay - p[i, 1])
+        # (the feedforward φ ṗ_a of apf.feedforward stays with the damping: -λ_a (ċ - φ ṗ_a) damps the velocity
+        # relative to the moving reference, so a cut attraction does not brake the swarm toward rest)
+        rx = g.lambda_a * apf_k_a * (tgt[i, 0] - p[i, 0])
+        ry = g.lambda_a * apf_k_a * (tgt[i, 1] - p[i, 1])
         if heading_nullspace:
             # keep the paper's ν (on a look-ahead control point it steers the heading toward f) and add the
             # β feedback of τ_s and τ_r / τ_L as the lateral acceleration L ψ̈ that it takes at c = p + L h
@@ -511,9 +561,15 @@ class Controller:
             heading_offset=c.heading_offset, ebar=scenario.spacing.error_bound,
             eta_max=float(self.eta_max if eta_max is None else eta_max),
             lateral_offset=float(heading_lateral_offset), heading_nullspace=bool(heading_lateral_offset > 0))
+        spacing = SpacingProfile.from_scenario(scenario.spacing)
+        df0 = reference_distance(0.0, spacing)[0]
+        slots = formation_slots(scenario.apf.attraction, scenario.q0(), df0)
+        formation = FormationSlots(attraction_heading(0.0, self.reference.table)[0], df0,
+                                   float(scenario.apf.slot_turn))
         self.law = ControlLaw.build(gains, ReducedModel.of(scenario.nominal_vehicle, scenario.model.variant),
-                              APFGains.from_scenario(scenario.apf), SpacingProfile.from_scenario(scenario.spacing),
-                              self.reference.table, np.ascontiguousarray(scenario.obstacle_centers()), traction)
+                              APFGains.from_scenario(scenario.apf), spacing,
+                              self.reference.table, np.ascontiguousarray(scenario.obstacle_centers()), traction,
+                              slots, formation)
         self.work = np.zeros(work_size(self.n))  # the buffer behind a ControlWork (see work_views)
         self.adaptive = name == "arc"
         self._kernel = None  # the compiled entry for compute_into's argument types (see fastcall)

@@ -9,9 +9,25 @@ with the scalar gains of Eq. 8 (``[s]_+ = max(s, 0)``, Eq. 7)
     g_v(d) = k̲^v/(d (d - d̲)²) [1/(d - d̲) - 1/(d̄ - d̲)]_+  -  (k̄^v/d) [d - d̄]_+
     g_o(d) = k^o/(d (d - d̲_o)²) [1/(d - d̲_o) - 1/(d̄_o - d̲_o)]_+ .
 
-Inside the lower bound (d ≤ d̲) the bracket is negative and the repulsion is zero, as printed.  f depends
+The sum runs over every pair, so on a ring wider than d̄ (N ≥ 6 at d_f = 4: the opposite pairs are
+farther than 6 m) the cohesion term pulls every vehicle toward the ring's centre (about 20 m/s of f at the
+start of a 12-ring); ``apf.cohesion = "adjacent"`` (a named deviation) keeps it for ring neighbours only.
+
+Inside the lower bound (d ≤ d̲) the bracket is negative and the repulsion is zero, as printed
+(``apf.repulsion_hold`` δ > 0, a named deviation, holds the push inside d̲ + δ instead: ``held_gain``).  f depends
 on every position and on p_a(t), so ḟ_i = Σ_j (∂f_i/∂p_j) ṗ_j + (∂f_i/∂p_a) ṗ_a; for a pair term
 d/dt[g(d) Δp] = g'(d) ḋ Δp + g(d) Δṗ with ḋ = (Δp·Δṗ)/d.
+
+``apf.attraction`` (a named deviation; ``point`` is the paper) replaces p_a in Eq. 6 by a target of each
+vehicle's own, its slot p_i* = p_a + σ R(ψ_ref - ψ_ref(0)) s_i: s_i the vehicle's offset in a formation shape
+(``slots``: its start offset from the swarm's centroid; ``polygon``: its vertex of the regular N-gon of
+adjacent distance d_f(0)), turned by Δψ = χ (ψ_ref - ψ_ref(0)) with the reference curve's tangent ψ_ref at p_a
+(χ = ``apf.slot_turn``: 1 turns the formation with the curve, 0 keeps its orientation) and scaled by
+σ = d_f(t)/d_f(0), so ṗ_i* = ṗ_a + σ̇ R s_i + σ Δψ̇ (R s_i)⊥ (exact; ``formation_targets``).
+``apf.feedforward`` φ (a named deviation, 0 in the paper) adds φ ṗ_a to f^a: Eq. 6 alone makes the swarm trail
+its target by |ṗ_a|/k_a (2.6 m on the paper's course) and asks a vehicle that fell behind to sprint at
+k_a times its lag; with φ = 1 the target's velocity is asked for and k_a only corrects the error
+(p̈_a = |ṗ_a| ψ̇_ref h⊥(ψ_ref) in ḟ).
 
 ψ_i^a = atan2(f_i^y, f_i^x) (Eq. 9) and ψ̇_i^a = (f^x ḟ^y - f^y ḟ^x)/|f|².  With ``heading_offset`` f0 > 0
 (a named deviation, off in the paper) the direction is taken of F = f + f0 h(ψ_i), which stays defined
@@ -38,11 +54,69 @@ class APFGains(NamedTuple):
     k_o: float  # obstacle repulsion gain
     do_min: float  # d̲_o, obstacle safety distance
     do_max: float  # d̄_o, obstacle activation radius
+    repulsion_hold: float  # δ, m: inside lo + δ the repulsion keeps its magnitude there (``held_gain``); 0 = the paper
+    feedforward: float  # φ: f^a = φ ṗ_a + k_a (target - p); 0 = the paper (Eq. 6)
+    cohesion: float  # code of ``apf.cohesion`` (icvs_mj.registry.COHESIONS): 0 every pair (the paper), 1 ring neighbours
 
     @classmethod
     def from_scenario(cls, apf) -> APFGains:
         """From a scenario's ``[apf]`` section."""
-        return cls(*(float(getattr(apf, name)) for name in cls._fields))
+        from icvs_mj.registry import COHESIONS
+
+        return cls(*(float(COHESIONS[apf.cohesion] if name == "cohesion" else getattr(apf, name))
+                     for name in cls._fields))
+
+
+
+class FormationSlots(NamedTuple):
+    """The constants of a slot attraction (``apf.attraction`` = ``slots`` or ``polygon``): the reference
+    tangent at t = 0 and d_f(0); the slots s_i themselves are the control law's ``slots`` array (N, 2)."""
+
+    psi0: float  # ψ_ref(0), rad
+    df0: float  # d_f(0), m
+    turn: float  # ``apf.slot_turn`` χ: the slots turn by χ (ψ_ref - ψ_ref(0)); 0 = fixed orientation
+
+
+def formation_slots(kind: str, poses: np.ndarray, df0: float) -> np.ndarray:
+    """The slots s_i (N, 2) of ``apf.attraction`` = ``kind`` for the start poses (N, ≥2) and d_f(0); (0, 2) for
+    ``point`` (Eq. 6 as printed).  ``polygon``: the vertices of the regular N-gon of circumradius
+    d_f/(2 sin(π/N)) at angles π/2 + π/N - 2πk/N (clockwise from the upper left, Eq. 61's order)."""
+    n = poses.shape[0]
+    if kind == "point":
+        return np.zeros((0, 2))
+    if kind == "slots":
+        p = np.asarray(poses, dtype=float)[:, :2]
+        return np.ascontiguousarray(p - p.mean(axis=0))
+    if kind == "polygon":
+        if n < 2:
+            return np.zeros((n, 2))
+        r = df0 / (2.0 * math.sin(math.pi / n))
+        th = math.pi / 2 + math.pi / n - 2 * math.pi * np.arange(n) / n
+        return np.ascontiguousarray(np.c_[r * np.cos(th), r * np.sin(th)])
+    raise ValueError(f"unknown attraction {kind!r}")
+
+
+@njit(cache=True)
+def formation_targets(pa, pad, dpsi, dpsid, sigma, sigmad, slots, tgt, tgtd):
+    """Each vehicle's attraction target and its velocity, (N, 2) each: p_a itself when ``slots`` is empty
+    (the paper), else p_a + σ R(Δψ) s_i and ṗ_a + σ̇ R s_i + σ Δψ̇ (R s_i)⊥ (module docstring)."""
+    n = tgt.shape[0]
+    if slots.shape[0] == 0:
+        for i in range(n):
+            tgt[i, 0] = pa[0]
+            tgt[i, 1] = pa[1]
+            tgtd[i, 0] = pad[0]
+            tgtd[i, 1] = pad[1]
+        return
+    c = math.cos(dpsi)
+    s = math.sin(dpsi)
+    for i in range(n):
+        rx = c * slots[i, 0] - s * slots[i, 1]
+        ry = s * slots[i, 0] + c * slots[i, 1]
+        tgt[i, 0] = pa[0] + sigma * rx
+        tgt[i, 1] = pa[1] + sigma * ry
+        tgtd[i, 0] = pad[0] + sigmad * rx - sigma * dpsid * ry
+        tgtd[i, 1] = pad[1] + sigmad * ry + sigma * dpsid * rx
 
 
 @njit(cache=True, inline="always")
@@ -62,6 +136,18 @@ def lower_bound_gain(d: float, k: float, lo: float, hi: float):
 
 
 @njit(cache=True, inline="always")
+def held_gain(d: float, k: float, lo: float, hi: float, hold: float):
+    """Eq. 8's repulsive factor with ``apf.repulsion_hold`` δ (a named deviation; δ = 0: the paper, zero inside
+    lo and infinite at it): for d < d_h = lo + δ the push |g Δp| = g(d_h) d_h is held, g = g(d_h) d_h / d, so a
+    pair or an obstacle pushed inside the bound still meets the largest push the field gave outside it."""
+    dh = lo + hold
+    if hold <= 0.0 or d >= dh:
+        return lower_bound_gain(d, k, lo, hi)
+    gh, _ = lower_bound_gain(dh, k, lo, hi)
+    return gh * dh / d, -gh * dh / (d * d)
+
+
+@njit(cache=True, inline="always")
 def cohesion_gain(d: float, k: float, hi: float):
     """-(k/d)[d - hi]_+ and its derivative (Eq. 8's cohesion factor)."""
     if d <= hi:
@@ -73,13 +159,30 @@ def cohesion_gain(d: float, k: float, hi: float):
 def apf_guidance(p: np.ndarray, pd: np.ndarray, pa: np.ndarray, pad: np.ndarray, obstacles: np.ndarray,
                  apf: APFGains, f: np.ndarray, fd: np.ndarray):
     """f_i (Eq. 5) and ḟ_i for all vehicles; p, pd, f, fd are (N, 2), pa, pad (2,), obstacles (N_o, 2)."""
-    k_a, k_v, k_v_bar, d_min, d_max, k_o, do_min, do_max = apf
+    tgt = np.empty_like(p)
+    tgtd = np.empty_like(p)
+    formation_targets(pa, pad, 0.0, 0.0, 1.0, 0.0, np.zeros((0, 2)), tgt, tgtd)
+    apf_guidance_to(p, pd, tgt, tgtd, np.zeros(2), np.zeros(2), obstacles, apf, f, fd)
+
+
+@njit(cache=True)
+def apf_guidance_to(p: np.ndarray, pd: np.ndarray, tgt: np.ndarray, tgtd: np.ndarray, pad: np.ndarray,
+                    padd: np.ndarray, obstacles: np.ndarray, apf: APFGains, f: np.ndarray, fd: np.ndarray):
+    """f_i (Eq. 5) and ḟ_i with Eq. 6's attraction toward a target of each vehicle's own, ``tgt`` (N, 2) moving
+    at ``tgtd`` (p_a for every vehicle: the paper; ``formation_targets``), plus φ ṗ_a (``apf.feedforward``,
+    p̈_a = ``padd`` in ḟ)."""
+    k_a, k_v, k_v_bar, d_min, d_max, k_o, do_min, do_max, hold, ff, cohesion = apf
     n = p.shape[0]
     for i in range(n):
-        f[i, 0] = k_a * (pa[0] - p[i, 0])
-        f[i, 1] = k_a * (pa[1] - p[i, 1])
-        fd[i, 0] = k_a * (pad[0] - pd[i, 0])
-        fd[i, 1] = k_a * (pad[1] - pd[i, 1])
+        f[i, 0] = k_a * (tgt[i, 0] - p[i, 0])
+        f[i, 1] = k_a * (tgt[i, 1] - p[i, 1])
+        fd[i, 0] = k_a * (tgtd[i, 0] - pd[i, 0])
+        fd[i, 1] = k_a * (tgtd[i, 1] - pd[i, 1])
+        if ff != 0.0:
+            f[i, 0] += ff * pad[0]
+            f[i, 1] += ff * pad[1]
+            fd[i, 0] += ff * padd[0]
+            fd[i, 1] += ff * padd[1]
     for i in range(n):
         for j in range(i + 1, n):
             dx = p[i, 0] - p[j, 0]
@@ -87,8 +190,11 @@ def apf_guidance(p: np.ndarray, pd: np.ndarray, pa: np.ndarray, pad: np.ndarray,
             dvx = pd[i, 0] - pd[j, 0]
             dvy = pd[i, 1] - pd[j, 1]
             d = math.sqrt(dx * dx + dy * dy)
-            g1, dg1 = lower_bound_gain(d, k_v, d_min, d_max)
-            g2, dg2 = cohesion_gain(d, k_v_bar, d_max)
+            g1, dg1 = held_gain(d, k_v, d_min, d_max, hold)
+            if cohesion == 0.0 or j == i + 1 or (i == 0 and j == n - 1):
+                g2, dg2 = cohesion_gain(d, k_v_bar, d_max)
+            else:  # apf.cohesion = adjacent: no pull between vehicles that are not ring neighbours
+                g2, dg2 = 0.0, 0.0
             g = g1 + g2
             if g == 0.0 and dg1 + dg2 == 0.0:
                 continue
@@ -109,7 +215,7 @@ def apf_guidance(p: np.ndarray, pd: np.ndarray, pa: np.ndarray, pad: np.ndarray,
             dx = p[i, 0] - obstacles[k, 0]
             dy = p[i, 1] - obstacles[k, 1]
             d = math.sqrt(dx * dx + dy * dy)
-            g, dg = lower_bound_gain(d, k_o, do_min, do_max)
+            g, dg = held_gain(d, k_o, do_min, do_max, hold)
             if g == 0.0 and dg == 0.0:
                 continue
             ddot = (dx * pd[i, 0] + dy * pd[i, 1]) / d

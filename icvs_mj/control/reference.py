@@ -11,6 +11,7 @@ at the last one once the curve is covered.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -24,6 +25,17 @@ def _polyval(c: np.ndarray, x: float) -> float:
     for k in range(c.shape[0]):
         acc = acc * x + c[k]
     return acc
+
+
+@njit(cache=True, inline="always")
+def _polyval_d(c: np.ndarray, x: float):
+    """The polynomial ``c`` (highest power first) and its derivative at x (Horner)."""
+    acc = 0.0
+    der = 0.0
+    for k in range(c.shape[0]):
+        der = der * x + acc
+        acc = acc * x + c[k]
+    return acc, der
 
 
 class ReferenceTable(NamedTuple):
@@ -68,6 +80,15 @@ def attraction_point(t: float, ref: ReferenceTable):
     inv = 1.0 / np.sqrt(1.0 + yp * yp)
     v = speed * moving
     return x, y, v * inv, v * yp * inv
+
+
+@njit(cache=True)
+def attraction_heading(t: float, ref: ReferenceTable):
+    """The curve's tangent angle at p_a(t), ψ_ref = atan(y'(x)), and ψ̇_ref = y'' ẋ/(1 + y'²) with
+    ẋ = v/√(1 + y'²) (0 once p_a is at rest).  Returns (ψ_ref, ψ̇_ref)."""
+    x, _, vx, _ = attraction_point(t, ref)
+    yp, ypp = _polyval_d(ref.dcoeffs, x)
+    return math.atan(yp), ypp * vx / (1.0 + yp * yp)
 
 
 @dataclass(frozen=True)

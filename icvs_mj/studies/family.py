@@ -7,7 +7,11 @@ A family member is the paper scenario with
   reach into an obstacle's safety distance d̲_o (plus ``OBSTACLE_START_MARGIN``) is moved back along -x
   until it does not, so the obstacles are always kept;
 * ``obstacles``: ``"paper"`` (Eq. 62), ``"moved"`` (each obstacle moved ``MOVED_OBSTACLE_SHIFT`` m off the
-  line y = 15 towards the curve, alternating up and down as the curve does) or ``"none"``;
+  line y = 15 towards the curve, alternating up and down as the curve does), ``"clear"`` (each obstacle moved
+  away from the curve, in 0.25 m steps, until the curve keeps the ring's circumradius + d̲_o +
+  ``OBSTACLE_START_MARGIN`` from its centre: a course with room for the formation, which the paper's does
+  not have for N ≥ 4 — it passes 6 m from each obstacle centre, the 4-ring's circumradius is 2.83 m and
+  d̲_o = 4 m) or ``"none"``;
 * ``disturbance``: Table 2's amplitudes times this factor, vehicle k taking row k mod 4 (0 = none);
 * ``mass_variation``: Eq. 69's amplitude for mass and inertia (the paper: 0.06);
 * ``friction``: the MuJoCo floor's sliding friction μ.
@@ -32,7 +36,7 @@ from icvs_mj.scenario import Obstacle, Scenario, load_scenario, scenario_from_di
 OBSTACLE_START_MARGIN = 1.0  # m beyond d̲_o that every start keeps from every obstacle centre
 MOVED_OBSTACLE_SHIFT = 2.0  # m, the "moved" obstacles' offset off y = 15, towards the curve
 
-OBSTACLE_LAYOUTS = ("paper", "moved", "none")
+OBSTACLE_LAYOUTS = ("paper", "moved", "clear", "none")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,7 +55,12 @@ class Member:
                 f"obst {self.obstacles}")
 
 
-def _obstacles(base: Scenario, layout: str) -> tuple[Obstacle, ...]:
+def ring_radius(base: Scenario, n: int) -> float:
+    """The circumradius of the regular N-gon of adjacent distance d_f."""
+    return base.spacing.value / (2.0 * math.sin(math.pi / n))
+
+
+def _obstacles(base: Scenario, layout: str, n: int = 4) -> tuple[Obstacle, ...]:
     if layout not in OBSTACLE_LAYOUTS:
         raise ValueError(f"obstacles: {layout!r} is none of {OBSTACLE_LAYOUTS}")
     if layout == "none":
@@ -60,10 +69,19 @@ def _obstacles(base: Scenario, layout: str) -> tuple[Obstacle, ...]:
         return base.obstacles
     pts = np.asarray(base.reference.points, dtype=float)
     coeffs = np.polyfit(pts[:, 0], pts[:, 1], len(pts) - 1)
+    xs = np.linspace(pts[0, 0], pts[-1, 0], 2000)
+    curve = np.c_[xs, np.polyval(coeffs, xs)]
+    room = ring_radius(base, n) + base.apf.do_min + OBSTACLE_START_MARGIN
     out = []
     for o in base.obstacles:
         towards = math.copysign(1.0, np.polyval(coeffs, o.center[0]) - o.center[1])
-        out.append(dataclasses.replace(o, center=(o.center[0], o.center[1] + towards * MOVED_OBSTACLE_SHIFT)))
+        if layout == "moved":
+            out.append(dataclasses.replace(o, center=(o.center[0], o.center[1] + towards * MOVED_OBSTACLE_SHIFT)))
+            continue
+        y = o.center[1]
+        while np.hypot(curve[:, 0] - o.center[0], curve[:, 1] - y).min() < room:
+            y -= 0.25 * towards
+        out.append(dataclasses.replace(o, center=(o.center[0], float(y))))
     return tuple(out)
 
 
@@ -89,7 +107,7 @@ def ring_poses(base: Scenario, n: int, obstacles: Sequence[Obstacle]) -> tuple[t
 def family_scenario(member: Member, base: Scenario | None = None, horizon: float | None = None) -> Scenario:
     """The scenario of ``member`` built on ``base`` (the bundled paper scenario by default)."""
     base = load_scenario(scenario_path("paper")) if base is None else base
-    obstacles = _obstacles(base, member.obstacles)
+    obstacles = _obstacles(base, member.obstacles, member.n)
     poses = ring_poses(base, member.n, obstacles)
     u = base.uncertainty
     rows = len(u.amplitude)
@@ -174,7 +192,7 @@ def _n(v, fmt="{:.2f}") -> str:
     return "-" if v is None else fmt.format(v)
 
 
-HEADER = (f"{'N':>3} {'dist':>4} {'mv':>5} {'mu':>4} {'obst':>5} {'plant':>8} {'ctrl':>4} {'done':>4} {'held':>4} "
+HEADER = (f"{'N':>3} {'dist':>4} {'mv':>5} {'mu':>4} {'obst':>5} {'plant':>8} {'ctrl':>4} {'done':>4} {'held':>4} {'course':>6} "
           f"{'t_end':>5} {'min_obst':>8} {'min_pair':>8} {'adjacent':>11} {'slip_p99':>8} {'W_b(72)':>8} "
           f"{'W_b(ctl)':>8} {'wall':>5}  stop")
 
@@ -184,6 +202,7 @@ def format_row(r: dict[str, Any]) -> str:
     adj = "-" if r.get("adj_min") is None else f"{r['adj_min']:.2f}-{r['adj_max']:.2f}"
     return (f"{m.n:>3} {m.disturbance:>4g} {m.mass_variation:>5g} {m.friction:>4g} {m.obstacles:>5} {r['plant']:>8} "
             f"{r['controller']:>4} {'yes' if r['completed'] else 'no':>4} {'yes' if r.get('held') else 'no':>4} "
+            f"{'yes' if r.get('course') else 'no':>6} "
             f"{_n(r.get('t_end'), '{:.1f}'):>5} {_n(r.get('min_obstacle')):>8} {_n(r.get('min_pair')):>8} {adj:>11} "
             f"{_n(r.get('slip_p99'), '{:.4f}'):>8} {_n(r.get('W_beta'), '{:.3f}'):>8} "
             f"{_n(r.get('W_beta_ctrl'), '{:.3f}'):>8} {r['wall_s']:>5.1f}  {r.get('stop', '')}")
@@ -191,7 +210,8 @@ def format_row(r: dict[str, Any]) -> str:
 
 def format_family_table(rows: Sequence[dict[str, Any]]) -> str:
     """The family table: one line per run (``held``: completed with every obstacle centre distance > d̲_o, every
-    pair apart (> 2 R_v) and every adjacent distance inside (d̲, d̄) at every sample)."""
+    pair apart (> 2 R_v) and every adjacent distance inside (d̲, d̄) at every sample; ``course``: the swarm
+    reached the end of the curve, ``metrics.course_completed``)."""
     return "\n".join([HEADER] + [format_row(r) for r in rows])
 
 
