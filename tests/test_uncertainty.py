@@ -304,3 +304,21 @@ def test_bad_obstacle_motion_names_the_field():
                               "obstacles[0].speed=1.0"])
     with pytest.raises(ScenarioError, match="obstacles\\[0\\].speed: must be > 0 when waypoints are given"):
         load_scenario(PAPER, ["obstacles[0].waypoints=[[1.0, 1.0]]"])
+
+
+def test_a_held_measurement_makes_the_heading_loop_slower_and_the_sampled_gain_limit_follows_it():
+    """With a measurement held for h = 50 ms, ARC's capped robust gain (50) gives k h = 68 × 0.05 > 2: the
+    sampled heading loop β_{n+1} = (1 - k h) β_n is unstable, and ARC's swarm collides on MuJoCo while LQR's
+    (k h = 0.9) does not.  The sampled-loop limit with h = the sensing period (k h ≤ 1) keeps ARC safe."""
+    from icvs_mj.plants.mujoco.realization import heading_loop_period, sampled_gain_limit
+
+    held = ["sensing.model=noisy", "sensing.sample_period=0.05", "simulation.horizon=20"]
+    s = load_scenario(PAPER, held)
+    assert heading_loop_period(s) == 0.05 and heading_loop_period(load_scenario(PAPER)) == 0.001
+    limited = load_scenario(PAPER, [*held, "mujoco.sampled_gain_margin=1"])
+    assert sampled_gain_limit(limited) == pytest.approx(1 / 0.05 - 18.0)
+    arc = simulate(s, "mujoco", "arc")
+    assert any(e.kind == "collision" for e in arc.events)
+    assert simulate(s, "mujoco", "lqr").meta["completed"]
+    safe = simulate(limited, "mujoco", "arc")
+    assert safe.meta["completed"] and not any(e.kind == "collision" for e in safe.events)

@@ -236,14 +236,24 @@ def sampled_gain_limit(scenario: Scenario) -> float:
     Under the look-ahead realization τ_s and τ_r ask for the heading acceleration ψ̈ = -k β with
     k = k_β/P + ω(αΠ)² (as the lateral acceleration L ψ̈ of the control point), and β = ψ̇ + λ_a (ψ - ψ^a), so
     β̇ = -k β + (terms that do not grow with k).  The command is computed from β_n and held for one control
-    period h, which gives β_{n+1} = (1 - k h) β_n: stable for k h < 2, without a sign change from sample to
+    period h (``heading_loop_period``: a held measurement makes h the sensing sample period), which gives
+    β_{n+1} = (1 - k h) β_n: stable for k h < 2, without a sign change from sample to
     sample (no chatter, which a friction-limited tire turns into slip) for k h ≤ 1.  The margin (default 1)
     is that k h; inf switches the limit off.  At 1 kHz with k_β = 18 the limit is 982 (the former fixed cap
     was 50)."""
     mj, c = scenario.mujoco, scenario.control
     if math.isinf(mj.sampled_gain_margin):
         return math.inf
-    return max(mj.sampled_gain_margin / mj.control_period - c.k_beta / c.P, 0.0)
+    return max(mj.sampled_gain_margin / heading_loop_period(scenario) - c.k_beta / c.P, 0.0)
+
+
+def heading_loop_period(scenario: Scenario) -> float:
+    """h of the sampled heading loop: the control period, or the sensing sample period when the controller
+    sees a measurement held for longer (``[sensing] sample_period``): β is then fresh only once per sample."""
+    h = scenario.mujoco.control_period
+    if scenario.sensing.model != "ideal":
+        h = max(h, float(scenario.sensing.sample_period))
+    return h
 
 def static_wheel_load(mass: float, com_offset: float, caster_offset: float, gravity: float) -> float:
     """The normal load of one wheel at rest: the caster ``caster_offset`` behind the axle and the centre of mass
