@@ -58,7 +58,8 @@
       <site name="axle" pos="0 0 0" size="0.02" rgba="1 1 0 1"/>
 
       <!-- tray: x in [-0.65, 0.25], |y| <= 0.28, z in [-0.02, 0.12] (6 cm ground clearance) -->
-      <geom name="hull" type="box" pos="-0.2 0 0.05" size="0.45 0.28 0.07" rgba="0.20 0.45 0.80 1"/>
+      <geom name="hull" type="box" pos="-0.2 0 0.05" size="0.45 0.28 0.07" rgba="0.20 0.45 0.80 1"
+            contype="2" conaffinity="3"/>
       <geom name="nose" type="box" pos="0.22 0 0.125" size="0.03 0.12 0.01" rgba="0.95 0.95 0.95 1"
             contype="0" conaffinity="0" group="1"/>
       <geom name="mast" type="cylinder" pos="-0.2 0 0.16" size="0.06 0.04" rgba="0.15 0.15 0.15 1"
@@ -68,7 +69,7 @@
       <geom name="caster_mount" type="cylinder" pos="-0.55 0 -0.005" size="0.035 0.015"
             rgba="0.3 0.3 0.3 1" contype="0" conaffinity="0" group="1"/>
       <geom name="caster" type="sphere" pos="-0.55 0 -0.03" size="0.05" rgba="0.7 0.7 0.7 1"
-            condim="1" priority="1" solref="0.005 1"/>
+            condim="1" priority="1" solref="0.005 1" contype="0" conaffinity="1"/>
 
       <!-- u_L side: y = -l^w (see the wheel-side note above) -->
       <body name="wheel_L" pos="0 -0.35 0">
@@ -76,7 +77,7 @@
         <joint name="hinge_L" type="hinge" axis="0 1 0"/>
         <geom name="wheel_L_contact" type="sphere" size="0.08" group="3" rgba="0.1 0.1 0.1 0.3"
               friction="0.001 0.001 0.0001" solmix="1000" solref="0.005 1"
-              solimp="0.99 0.99 0.001 0.5 2"/>
+              solimp="0.99 0.99 0.001 0.5 2" contype="0" conaffinity="1"/>
         <geom name="wheel_L_visual" type="cylinder" size="0.08 0.02" zaxis="0 1 0"
               rgba="0.1 0.1 0.1 1" contype="0" conaffinity="0" group="1"/>
         <geom name="wheel_L_spoke" type="box" size="0.06 0.021 0.012" rgba="0.9 0.6 0.1 1"
@@ -89,7 +90,7 @@
         <joint name="hinge_R" type="hinge" axis="0 1 0"/>
         <geom name="wheel_R_contact" type="sphere" size="0.08" group="3" rgba="0.1 0.1 0.1 0.3"
               friction="0.001 0.001 0.0001" solmix="1000" solref="0.005 1"
-              solimp="0.99 0.99 0.001 0.5 2"/>
+              solimp="0.99 0.99 0.001 0.5 2" contype="0" conaffinity="1"/>
         <geom name="wheel_R_visual" type="cylinder" size="0.08 0.02" zaxis="0 1 0"
               rgba="0.1 0.1 0.1 1" contype="0" conaffinity="0" group="1"/>
         <geom name="wheel_R_spoke" type="box" size="0.06 0.021 0.012" rgba="0.9 0.6 0.1 1"

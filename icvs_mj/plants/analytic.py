@@ -27,6 +27,7 @@ import time
 import numpy as np
 from numba import njit
 from scipy.optimize import brentq
+from threadpoolctl import threadpool_limits
 
 from icvs_mj.control.controller import (
     Controller,
@@ -96,6 +97,19 @@ def closed_loop_rhs(t, y, n, law, work, cmd_buffer, model, pert, omega, dy):
 
 
 @njit(cache=True)
+def closed_loop_rhs_columns(t, Y, n, law, work, cmd_buffer, model, pert, omega, DY, y, dy):
+    """``closed_loop_rhs`` of every column of Y (size × k) into DY, one column after the other through the
+    contiguous buffers y and dy: the solver's finite-difference Jacobian in one compiled call, each column
+    computed exactly as a call of its own would."""
+    for c in range(Y.shape[1]):
+        for r in range(Y.shape[0]):
+            y[r] = Y[r, c]
+        closed_loop_rhs(t, y, n, law, work, cmd_buffer, model, pert, omega, dy)
+        for r in range(Y.shape[0]):
+            DY[r, c] = dy[r]
+
+
+@njit(cache=True)
 def ring_margin(y, n, df, ebar):
     """ē - max_k |d_k - d_f| over the ring pairs of the state vector y: > 0 inside the barrier's bounds.
     Returns (margin, pair with the smallest margin, its distance)."""
@@ -131,6 +145,9 @@ class AnalyticPlant:
     """Integrates the closed loop of the paper's reduced model with a stiff scipy solver."""
 
     name = "analytic"
+    #: hand the solver a vectorized right-hand side, so its finite-difference Jacobian is one compiled call
+    #: (same numbers bit for bit as one call per column: tests/test_throughput.py); False: one call per column
+    vectorized_jacobian = True
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
@@ -152,7 +169,11 @@ class AnalyticPlant:
         return build_pipeline(self.scenario, ctrl, **stages)
 
     def rhs_function(self, pipeline: Pipeline | Controller):
-        """The closed-loop right-hand side f(t, y) for the solver (allocates only the returned dy)."""
+        """The closed-loop right-hand side f(t, y) for the solver (allocates only the returned dy).
+
+        With passthrough stages it is vectorized (``rhs.vectorized``): y may be (size, k), the k columns of
+        the solver's finite-difference Jacobian evaluated in one compiled call, each bit for bit as its own
+        call would give; ``nfev`` counts columns."""
         pipeline = as_pipeline(self, pipeline)
         controller = pipeline.control
         n = self.scenario.n_vehicles
@@ -164,14 +185,24 @@ class AnalyticPlant:
         if pipeline.fusable:
             law = controller.law
             kernel = entry_point(closed_loop_rhs, 0.0, y0, n, law, work, cmd, model, pert, omega, y0.copy())
+            cols = entry_point(closed_loop_rhs_columns, 0.0, y0[:, None].copy(), n, law, work, cmd, model, pert, omega,
+                               y0[:, None].copy(), y0.copy(), y0.copy())
+            ybuf, dybuf = np.empty_like(y0), np.empty_like(y0)
 
             def rhs(t, y):
+                if y.ndim == 2:  # (size, k): the entry is compiled for C-contiguous arrays and checks nothing
+                    y = np.ascontiguousarray(y, dtype=float)
+                    self.nfev += y.shape[1]
+                    DY = np.empty(y.shape)
+                    cols(float(t), y, n, law, work, cmd, model, pert, omega, DY, ybuf, dybuf)
+                    return DY
                 self.nfev += 1
-                y = np.ascontiguousarray(y, dtype=float)  # the solver's finite-difference Jacobian passes views
+                y = np.ascontiguousarray(y, dtype=float)
                 dy = np.empty_like(y)
                 kernel(float(t), y, n, law, work, cmd, model, pert, omega, dy)
                 return dy
 
+            rhs.vectorized = self.vectorized_jacobian
             return rhs
         pipeline.bind(self)
         stages = StageRunner(pipeline, n)
@@ -179,7 +210,7 @@ class AnalyticPlant:
         tail = entry_point(plant_rhs, 0.0, y0, n, stages.tau, stages.command.buffer, model, pert, spacing, omega,
                            y0.copy())
 
-        def staged_rhs(t, y):
+        def staged_rhs(t, y):  # not vectorized: the stages see one state at a time
             self.nfev += 1
             y = np.ascontiguousarray(y, dtype=float)
             dy = np.empty_like(y)
@@ -188,6 +219,7 @@ class AnalyticPlant:
             tail(float(t), y, n, stages.tau, stages.command.buffer, model, pert, spacing, omega, dy)
             return dy
 
+        staged_rhs.vectorized = False
         return staged_rhs
 
     def initial_state(self, controller: Controller) -> np.ndarray:
@@ -221,10 +253,14 @@ class AnalyticPlant:
         self.nfev = 0
         deadline = time.perf_counter() + sim.wall_time_limit
         try:
-            with np.errstate(all="ignore"):
+            # one BLAS thread for the solver's LU factorisations: OpenBLAS threads a matrix above 100 x 100
+            # (N >= 12 here), which on a busy 2-core machine made lu_factor of 144 x 144 take 54 ms instead of
+            # 0.3 ms (docs/performance.md), and made the result depend on the thread count
+            with np.errstate(all="ignore"), threadpool_limits(1, user_api="blas"):
                 try:
-                    solver = method(self.rhs_function(pipeline), 0.0, ys[0].copy(), sim.horizon, rtol=sim.rtol,
-                                    atol=sim.atol, max_step=sim.max_step)
+                    rhs = self.rhs_function(pipeline)
+                    solver = method(rhs, 0.0, ys[0].copy(), sim.horizon, rtol=sim.rtol, atol=sim.atol,
+                                    max_step=sim.max_step, vectorized=getattr(rhs, "vectorized", False))
                 except SOLVER_ERRORS as exc:
                     status = "solver"
                     events.append(Event(0.0, "solver", f"{sim.solver} could not start: {type(exc).__name__}: {exc}"))

@@ -21,6 +21,14 @@ Everything is measured in one process (except the numba compile, which needs a f
 ``recording_s``            writing the paper MuJoCo run's ``run.rrd`` (temp dir), beside ``run_wall_s`` (that
                            ``plant.run``'s own wall time) and ``recording_ratio``; null with
                            ``recording_error`` when :mod:`icvs_mj.recording` is unavailable
+``mujoco_runs_per_core_hour``  3600 / the paper MuJoCo run's ``plant.run`` wall time (``run_wall_s``) scaled to
+                           a 60 s run (``details.mujoco_runs_per_core_hour``): one run uses one core
+``analytic_run_s_n16``     ``meta['integration_wall_time_s']`` of 16 vehicles on the analytic plant for 60 s at
+                           the paper's tolerances (``ring_scenario(paper, 16)``, which completes)
+``scaling``                {N: {``controller_us``, ``mujoco_wall_per_sim_s``, ``analytic_wall_per_sim_s``, and
+                           each plant's ``t_end_s``, ``completed``, ``stopped_by``}} for N = 4, 8, 16, 32 on
+                           ``ring_scenario(paper, N)`` over ``SCALING_HORIZONS`` (one run per plant and N; a
+                           run that stops early is timed up to its stop and says so)
 ``numba_compile_s``        first ``compute_into`` call in a fresh interpreter with an empty numba cache (true
                            compile of the controller kernel); ``numba_first_call_s`` the same with the on-disk
                            cache (what a normal run pays)
@@ -57,6 +65,15 @@ PAPER_SCENARIO = scenario_path("paper")  # the bundled paper scenario
 CONTROLLER_SIZES = (4, 8, 16, 32)
 QUICK_CONTROLLER_SIZES = (4, 8)
 REALTIME_SIZES = (4, 32)
+SCALING_SIZES = (4, 8, 16, 32)
+QUICK_SCALING_SIZES = (4, 8)
+#: horizons (s) of the scaling table, per plant: the N = 32 ring collapses on MuJoCo at 7.4 s and reaches the
+#: analytic barrier at 1.4 s (issue 11), so the table times the first seconds, which every size completes on
+#: MuJoCo
+SCALING_HORIZONS = {"mujoco": 5.0, "analytic": 1.0}
+QUICK_SCALING_HORIZONS = {"mujoco": 0.5, "analytic": 0.5}
+N16_HORIZON = {False: 60.0, True: 2.0}
+PAPER_HORIZON = 60.0
 
 #: horizons (s) of the full and the quick bench
 FULL_HORIZONS = {"mujoco": 60.0, "analytic": 60.0, "realtime": {4: 60.0, 32: 10.0}}
@@ -388,7 +405,54 @@ def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | No
             "scenario": "ring_scenario(paper, N)"}
         del plant, r
 
-    # 6. numba: compile (empty cache) and cache load, each in a fresh interpreter
+    # 6. 16 vehicles on the analytic plant for 60 s
+    h16 = N16_HORIZON[quick]
+    say(f"analytic plant, ring N = 16, {h16:g} s x {repeat}")
+    plant16 = AnalyticPlant(with_horizon(ring_scenario(paper, 16), h16))
+    _warm_up_plant(AnalyticPlant, plant16.scenario)
+    w16, r16 = [], None
+    for _ in range(repeat):
+        r16 = plant16.run(plant16.make_controller())
+        w16.append(float(r16.meta["integration_wall_time_s"]))
+    res["analytic_run_s_n16"], res["analytic_run_s_n16_spread"] = _median(w16), _spread(w16)
+    details["analytic_run_n16"] = {"horizon_s": h16, "t_end_s": float(r16.meta["t_end"]),
+                                   "completed": bool(r16.meta["completed"]), "stopped_by": _stop_event(r16),
+                                   "nfev": int(r16.meta["nfev"]), "scenario": "ring_scenario(paper, 16)",
+                                   "us_per_rhs": _median(w16) / max(1, int(r16.meta["nfev"])) * 1e6}
+    del plant16, r16
+
+    # 7. runs per core-hour: the paper MuJoCo run's own wall time, per 60 s of simulated time
+    h = horizons["mujoco"]
+    res["mujoco_runs_per_core_hour"] = 3600.0 / (res["run_wall_s"] * PAPER_HORIZON / h)
+    details["mujoco_runs_per_core_hour"] = {"run_wall_s": res["run_wall_s"], "horizon_s": h,
+                                            "what": "3600 / (plant.run wall time x 60 s / horizon): one run on one "
+                                                    "core, setup and settling included"}
+
+    # 8. scaling with N on the rings
+    sc_h = QUICK_SCALING_HORIZONS if quick else SCALING_HORIZONS
+    sc_sizes = QUICK_SCALING_SIZES if quick else SCALING_SIZES
+    res["scaling"] = {}
+    for n in sc_sizes:
+        ring = ring_scenario(paper, n)
+        row: dict[str, Any] = {}
+        us = res["controller_us"].get(str(n))
+        row["controller_us"] = us if us is not None else _median(time_controller(ring, calls, 1))
+        for name, cls in (("mujoco", MuJoCoPlant), ("analytic", AnalyticPlant)):
+            say(f"scaling: {name}, ring N = {n}, {sc_h[name]:g} s")
+            plant = cls(with_horizon(ring, sc_h[name]))
+            _warm_up_plant(cls, plant.scenario)
+            r = plant.run(plant.make_controller())
+            wall = float(r.meta["loop_wall_time_s" if name == "mujoco" else "integration_wall_time_s"])
+            t_end = float(r.meta["t_end"])
+            row[f"{name}_wall_per_sim_s"] = wall / t_end if t_end > 0 else None
+            row[f"{name}_horizon_s"] = sc_h[name]
+            row[f"{name}_t_end_s"] = t_end
+            row[f"{name}_completed"] = bool(r.meta["completed"])
+            row[f"{name}_stopped_by"] = _stop_event(r)
+            del plant, r
+        res["scaling"][str(n)] = row
+
+    # 9. numba: compile (empty cache) and cache load, each in a fresh interpreter
     say("numba first call in a fresh interpreter (empty cache, then the on-disk cache)")
     res["numba_compile_s"], res["numba_compile_error"] = time_numba_compile(cold=True)
     res["numba_first_call_s"], res["numba_first_call_error"] = time_numba_compile(cold=False)
@@ -467,6 +531,15 @@ def format_table(result: dict[str, Any]) -> str:
             _sp(result.get("recording_s_spread")))
         row("  the run's own wall time", f"{_num(result['run_wall_s'])} s", _sp(result.get("run_wall_s_spread")))
         row("  recording / run", f"{_num(result['recording_ratio'], 3)}", "")
+    if result.get("mujoco_runs_per_core_hour") is not None:
+        row("MuJoCo paper runs per core-hour", f"{_num(result['mujoco_runs_per_core_hour'])}", "")
+    if result.get("analytic_run_s_n16") is not None:
+        d16 = det.get("analytic_run_n16", {})
+        row(f"analytic plant, ring N = 16, {_num(d16.get('horizon_s'))} s", f"{_num(result['analytic_run_s_n16'])} s",
+            _sp(result.get("analytic_run_s_n16_spread")))
+        if d16:
+            row("  RHS evaluations (nfev)", f"{d16['nfev']} ({_num(d16['us_per_rhs'])} us each, incl. solver)",
+                "completed" if d16["completed"] else f"stopped at t = {_num(d16['t_end_s'])} s")
     row("numba compile (fresh process, empty cache)",
         f"{_num(result['numba_compile_s'])} s" if result.get("numba_compile_s") is not None else "n/a",
         result.get("numba_compile_error") or "")
@@ -475,15 +548,35 @@ def format_table(result: dict[str, Any]) -> str:
         result.get("numba_first_call_error") or "")
     w0 = max(len(r[0]) for r in rows)
     w1 = max(len(r[1]) for r in rows)
+    scaling = result.get("scaling") or {}
     v = result.get("versions", {})
     head = (f"icvs-mj bench ({mode}, {result['repeat']} repetition{'s' if result['repeat'] != 1 else ''}; "
             f"median [min, max])  " + " ".join(f"{k} {v[k]}" for k in ("icvs_mj", "mujoco", "numpy", "scipy", "numba")
                                                 if k in v))
     lines = [head, "-" * min(110, len(head))]
     lines += [f"{a.ljust(w0)}  {b.rjust(w1)}  {c}".rstrip() for a, b, c in rows]
+    if scaling:
+        lines += ["", format_scaling(scaling)]
     if "bench_wall_s" in result:
         lines.append(f"(bench took {result['bench_wall_s']:.1f} s)")
     return "\n".join(lines)
+
+
+def format_scaling(scaling: dict[str, Any]) -> str:
+    """The ``scaling`` table: one row per N; a plant's run that stopped early is timed up to its stop."""
+    def stop(row, name):
+        if row[f"{name}_completed"]:
+            return f"{_num(row[f'{name}_horizon_s'])} s ok"
+        kind = (row.get(f"{name}_stopped_by") or "stopped").split(" ")[0]
+        return f"{kind} at {_num(row[f'{name}_t_end_s'])} s"
+
+    head = ("N", "controller us/call", "MuJoCo wall/sim s", "(run)", "analytic wall/sim s", "(run)")
+    body = [(n, _num(r["controller_us"]), _num(r["mujoco_wall_per_sim_s"]), stop(r, "mujoco"),
+             _num(r["analytic_wall_per_sim_s"]), stop(r, "analytic")) for n, r in scaling.items()]
+    widths = [max(len(str(x[k])) for x in (head, *body)) for k in range(len(head))]
+    out = ["scaling on ring_scenario(paper, N) (one run per plant and N)"]
+    out += ["  ".join(str(x[k]).rjust(widths[k]) for k in range(len(head))) for x in (head, *body)]
+    return "\n".join(out)
 
 
 def write_bench_json(path: str | Path, result: dict[str, Any]) -> Path:
@@ -496,5 +589,5 @@ def write_bench_json(path: str | Path, result: dict[str, Any]) -> Path:
     return path
 
 
-__all__ = ["run_bench", "format_table", "write_bench_json", "ring_scenario", "with_horizon", "time_mj_step",
+__all__ = ["run_bench", "format_table", "format_scaling", "write_bench_json", "ring_scenario", "with_horizon", "time_mj_step",
            "time_controller", "time_raw_physics", "time_numba_compile", "time_recording", "PAPER_SCENARIO"]

@@ -33,7 +33,7 @@ from typing import NamedTuple
 
 import mujoco
 import numpy as np
-from numba import njit
+from numba import njit, types
 
 from icvs_mj.control.controller import (
     Controller,
@@ -69,6 +69,30 @@ from icvs_mj.plants.mujoco.scene import (
 from icvs_mj.plants.mujoco.vehicle import NonholonomicVehicle
 from icvs_mj.result import Event, RunResult
 from icvs_mj.scenario import Scenario
+
+
+def _load_mujoco_library() -> bool:
+    """Make MuJoCo's C library's symbols known to numba's linker (the library the bindings use), so that a
+    compiled loop can call ``mj_step`` itself; False when it cannot be found (the loop then stays in Python)."""
+    import glob
+    import os
+
+    import llvmlite.binding as llvm
+
+    for path in sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco.so*"))):
+        try:
+            llvm.load_library_permanently(path)
+            return True
+        except RuntimeError:
+            continue
+    return False
+
+
+#: the physics can be stepped from compiled code (``run_periods``)
+COMPILED_PHYSICS = _load_mujoco_library()
+#: ``mj_step(const mjModel*, mjData*)`` of MuJoCo's C API, called with the addresses of the bindings'
+#: MjModel and MjData (``_address``; a pointer is passed as a 64-bit integer in the same register)
+mj_step_c = types.ExternalFunction("mj_step", types.void(types.intp, types.intp))
 
 TIP_COS = 0.5  # chassis z axis below 60° from vertical: tipped over
 DIVERGED_M = 60.0  # a vehicle this far from the attraction point has left the course
@@ -315,11 +339,17 @@ def loop_views(buf, n, n_obstacles):
 
 
 @njit(cache=True)
-def observe(qpos, qvel, scene, ls_buffer, n_obstacles):
-    """The plant state stage: q, q̇ of every axle midpoint and the wheel and chassis readings."""
-    ls = loop_views(ls_buffer, scene.qadr.shape[0], n_obstacles)
+def observe_views(qpos, qvel, scene, ls):
+    """``observe`` on the :class:`LoopState` ``ls`` itself (its views built once by the caller: building
+    them costs about as much as reading the state)."""
     read_planar_state(qpos, qvel, scene.qadr, scene.vadr, scene.wdof, ls.prev_yaw, ls.q, ls.qd, ls.wheel_rate,
                       ls.pose, ls.tilt, scene.wqpos, ls.wheel_angle)
+
+
+@njit(cache=True)
+def observe(qpos, qvel, scene, ls_buffer, n_obstacles):
+    """The plant state stage: q, q̇ of every axle midpoint and the wheel and chassis readings."""
+    observe_views(qpos, qvel, scene, loop_views(ls_buffer, scene.qadr.shape[0], n_obstacles))
 
 
 @njit(cache=True)
@@ -333,8 +363,14 @@ def finish_step(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd_buffer, 
     left the barrier's bounds.  ``cmd_buffer`` and ``ls_buffer`` are the buffers of the Command and the
     LoopState."""
     n = bq.shape[0]
-    cmd = command_views(cmd_buffer, n)
-    ls = loop_views(ls_buffer, n, mon.obstacles.shape[0])
+    finish_views(t, ctrl, xfrc, body_mass, body_inertia, scene, law, command_views(cmd_buffer, n), tau, bq, bqd,
+                 real, pert, mon, loop_views(ls_buffer, n, mon.obstacles.shape[0]))
+
+
+@njit(cache=True)
+def finish_views(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd, tau, bq, bqd, real, pert, mon, ls):
+    """``finish_step`` on the :class:`Command` ``cmd`` and the :class:`LoopState` ``ls`` themselves."""
+    n = bq.shape[0]
     q, qd, u = ls.q, ls.qd, ls.u
     realize(real.kind, bq, bqd, tau, real.offset, real.veh, real.limit, real.yaw_priority, u)
     motor_envelope(u, ls.wheel_rate, real.limit, mon.no_load_speed)
@@ -375,13 +411,51 @@ def control_step(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law,
     call: observe → the realization's controller view → control → finish_step.  Returns the number of
     clamped barrier pairs."""
     n = scene.qadr.shape[0]
-    ls = loop_views(ls_buffer, n, mon.obstacles.shape[0])
-    observe(qpos, qvel, scene, ls_buffer, mon.obstacles.shape[0])
+    return control_step_views(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law, cwork, cmd_buffer,
+                              command_views(cmd_buffer, n), real, pert, mon, loop_views(ls_buffer, n,
+                                                                                        mon.obstacles.shape[0]))
+
+
+@njit(cache=True)
+def control_step_views(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law, cwork, cmd_buffer, cmd, real,
+                       pert, mon, ls):
+    """``control_step`` with the views of the command (``cmd``, of ``cmd_buffer``) and of the loop state
+    (``ls``) built once by the caller."""
+    observe_views(qpos, qvel, scene, ls)
     control_point_state(ls.q, ls.qd, real.offset, ls.qc, ls.qdc)
     clamped = control_kernel(t, ls.qc, ls.qdc, ls.alpha, law, cwork, cmd_buffer)
-    finish_step(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd_buffer, command_views(cmd_buffer, n).tau,
-                ls.q, ls.qd, real, pert, mon, ls_buffer)
+    finish_views(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd, cmd.tau, ls.q, ls.qd, real, pert, mon, ls)
     return clamped
+
+
+@njit(cache=True)
+def run_periods(step, n_steps, stride, n_sub, m_ptr, d_ptr, timestep, t, warning, warn0, reported, qpos, qvel,
+                ctrl, xfrc, body_mass, body_inertia, scene, law, cwork, cmd_buffer, real, pert, mon, ls_buffer):
+    """Control periods from ``step`` (at time ``t``) with the physics stepped here, until one needs the Python
+    loop: returns (step, t, clamped, why) after the control step of ``step`` (``control_step``) when that
+    step is an output sample, the last, stops the run, lets a ring pair leave the bounds, or first clamps
+    the barrier or cuts a command while ``reported`` [clamp, traction] is 0 (why = 0: the loop handles it
+    and steps the physics itself); or after the physics of ``step`` raised a MuJoCo warning (``warning``,
+    the live counters, differ from ``warn0``; why = 1: the state is that of before the physics).  Time
+    advances as ``mj_step`` advances it (``time += timestep`` per physics step)."""
+    n = scene.qadr.shape[0]
+    ls = loop_views(ls_buffer, n, mon.obstacles.shape[0])
+    cmd = command_views(cmd_buffer, n)
+    status = ls.status
+    while True:
+        clamped = control_step_views(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law, cwork,
+                                     cmd_buffer, cmd, real, pert, mon, ls)
+        if (status[0] != 0.0 or status[4] != 0.0 or step % stride == 0 or step == n_steps
+                or (clamped and reported[0] == 0.0) or (cwork[-1] != 0.0 and reported[1] == 0.0)):
+            return step, t, clamped, 0
+        t_step = t
+        for _ in range(n_sub):
+            mj_step_c(m_ptr, d_ptr)
+            t += timestep
+        for k in range(warning.shape[0]):
+            if warning[k] != warn0[k]:
+                return step, t_step, clamped, 1
+        step += 1
 
 
 EVENT_KINDS = {1: "nonfinite", 2: "tipped", 3: "diverged", 4: "collision", 5: "collision"}
@@ -424,6 +498,9 @@ class MuJoCoPlant:
     """Runs the controller on MuJoCo contact physics (see the module docstring)."""
 
     name = "mujoco"
+    #: run the fused path's control periods and physics in compiled code (``run_periods``) when MuJoCo's C
+    #: library is found; False keeps the per-step Python loop (same results bit for bit: tests/test_throughput.py)
+    compiled_loop = True
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
@@ -567,15 +644,37 @@ class MuJoCoPlant:
             rec["lateral_slip"][k_out] = lat
             k_out += 1
 
-        start = time.perf_counter()
-        deadline = start + s.simulation.wall_time_limit
         warnings = d.warning.number  # a live view: MuJoCo counts its warnings there
         warn0, warn_bytes = warnings.copy(), warnings.tobytes()
+        # with passthrough stages the control periods between output samples and events run in compiled code,
+        # physics included (``run_periods``); the loop below handles each of those samples and events as it
+        # handles every period on the staged path
+        compiled = fused and COMPILED_PHYSICS and self.compiled_loop
+        reported = np.zeros(2)  # [clamp, traction] events already reported, as the compiled loop reads them
+        m_ptr, d_ptr, timestep = m._address, d._address, float(m.opt.timestep)
+        periods = entry_point(run_periods, 0, n_steps, stride, n_sub, m_ptr, d_ptr, timestep, t0, warnings, warn0,
+                              reported, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law, cwork, cmd.buffer,
+                              rdata, pert, mon, ls.buffer) if compiled else None
+        step_physics = mujoco.mj_step
+        start = time.perf_counter()
+        deadline = start + s.simulation.wall_time_limit
         interrupted = False
         try:
-            for step in range(n_steps + 1):
+            step = 0
+            while True:
                 t = d.time
-                if fused:
+                if compiled:
+                    step, t, clamped, why = periods(step, n_steps, stride, n_sub, m_ptr, d_ptr, timestep, t, warnings,
+                                                    warn0, reported, qpos, qvel, ctrl, xfrc, body_mass, body_inertia,
+                                                    scene, law, cwork, cmd.buffer, rdata, pert, mon, ls.buffer)
+                    if why == 1:  # MuJoCo warned during the physics of this step (see below)
+                        store(t)
+                        events.append(instability_event(idx, d.warning, warn0, t, dt))
+                        completed = False
+                        break
+                    if t != d.time:
+                        raise RuntimeError(f"the compiled loop's time {t!r} is not MuJoCo's {d.time!r}")
+                elif fused:
                     clamped = fused_step(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law, cwork,
                                          cmd.buffer, rdata, pert, mon, ls.buffer)
                 else:
@@ -590,12 +689,14 @@ class MuJoCoPlant:
                                             pair=pair, value=float(outside[kk])))
                 if cwork[-1] and not traction_reported:
                     traction_reported = True
+                    reported[1] = 1.0
                     events.append(Event(t, "traction", f"{int(cwork[-1])} vehicle(s) cannot realise the barrier's "
                                         f"demanded acceleration inside ρ = {mj.traction_utilisation:g} of the friction "
                                         f"circle (μ = {mj.floor_friction:g}, wheel load {self.wheel_load:.0f} N) and "
                                         "the motors' envelope: the command is cut to what fits (a physical limit)"))
                 if clamped and not clamp_reported:
                     clamp_reported = True
+                    reported[0] = 1.0
                     events.append(Event(t, "barrier_clamp", f"{clamped} barrier argument(s) of the controller reached "
                                         "±η_max; the barrier is evaluated at the clamp while they stay there"))
                 # a non-finite state or torque (code 1) is not stored: the result ends at the last finite sample
@@ -619,7 +720,8 @@ class MuJoCoPlant:
                     status[0] = 0.0
                 if step == n_steps:
                     break
-                mujoco.mj_step(m, d, nstep=n_sub)
+                step_physics(m, d, nstep=n_sub)
+                step += 1
                 if warnings.tobytes() != warn_bytes:
                     # MuJoCo met a bad qpos/qvel/qacc (and then reset the data with mj_resetData, time 0
                     # included) or ran out of contact memory: stop at the last valid state, taken before

@@ -34,6 +34,20 @@ ACTUATORS = ("u_L", "u_R")
 FLOOR = "floor"
 OBSTACLE = "obstacle{}"
 
+# Contact filtering (MuJoCo collides two geoms when contype1 & conaffinity2 or contype2 & conaffinity1).
+# GROUND: the floor (and any terrain): the wheels, the caster and the tray touch it.  SOLID: obstacles and
+# vehicle trays: trays touch obstacles and other trays.  The wheels and the caster touch only the ground, so
+# the pairs wheel-wheel, wheel-tray, wheel-obstacle, caster-anything-but-the-ground are never tested (the
+# bits of the vehicle's geoms are in models/vehicle.xml; tests/test_contacts.py drives a vehicle into an
+# obstacle and into another vehicle).
+GROUND, SOLID = 1, 2
+FLOOR_BITS = (GROUND, 0)  # (contype, conaffinity)
+OBSTACLE_BITS = (SOLID, 0)
+#: MuJoCo options that change no result of these scenes but its cost (docs/performance.md): the
+#: bounding-volume midphase only culls geom pairs of two multi-geom bodies, and a scene body holds at most
+#: two collidable geoms, so testing the few pairs directly is cheaper than walking the trees
+DISABLED = (mujoco.mjtDisableBit.mjDSBL_MIDPHASE,)
+
 # qvel offsets, inside one free joint, of the planar coordinates q = [x, y, psi]: the linear part is the
 # world-frame velocity of the body origin, the angular part is in the body frame, so index 5 is the yaw
 # rate while the chassis is level (API-NOTES section 4).
@@ -111,6 +125,8 @@ def build_scene(
     spec.option.timestep = timestep
     spec.option.integrator = _integrator(integrator)
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    for flag in DISABLED:
+        spec.option.disableflags |= int(flag)
     spec.visual.global_.offwidth = 1280
     spec.visual.global_.offheight = 720
 
@@ -151,6 +167,8 @@ def build_scene(
         size=[half[0], half[1], 1.0],
         friction=[floor_friction, 0.005, 0.0001],
         material="grid",
+        contype=FLOOR_BITS[0],
+        conaffinity=FLOOR_BITS[1],
     )
     fovy = 45.0
     cam_height = 1.1 * max(half[0] * 720 / 1280, half[1]) / math.tan(math.radians(fovy / 2))
@@ -173,6 +191,8 @@ def build_scene(
             pos=[c[0], c[1], obstacle_height / 2],
             size=[r, obstacle_height / 2, 0.0],
             rgba=[0.75, 0.30, 0.25, 1.0],
+            contype=OBSTACLE_BITS[0],
+            conaffinity=OBSTACLE_BITS[1],
         )
 
     for act in spec.actuators:
