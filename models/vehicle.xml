@@ -38,7 +38,10 @@
       using `priority`, which would also impose the wheel's friction.
     Caster: an idealised ball-transfer unit, a frictionless chassis sphere (condim 1 + priority 1: its
       condim 1 beats the floor's 3, so the contact has no friction at all).
-  Contact with the chassis box is filtered for the wheels (parent/child), not for other vehicles.
+  Contact filtering (contype/conaffinity; bit 1 = ground, bit 2 = solid, set for the floor and the obstacles
+    by icvs_mj/plants/mujoco/scene.py): the wheel spheres and the caster (contype 0, conaffinity 1) touch
+    only the ground; the tray (contype 2, conaffinity 3) touches the ground, the obstacles and other trays.
+    Visual geoms touch nothing.  Wheel and tray of one vehicle are also filtered as parent and child.
 -->
 <mujoco model="icv_diff_drive">
   <compiler angle="radian" autolimits="true"/>

@@ -38,7 +38,7 @@ OBSTACLE = "obstacle{}"
 # GROUND: the floor (and any terrain): the wheels, the caster and the tray touch it.  SOLID: obstacles and
 # vehicle trays: trays touch obstacles and other trays.  The wheels and the caster touch only the ground, so
 # the pairs wheel-wheel, wheel-tray, wheel-obstacle, caster-anything-but-the-ground are never tested (the
-# bits of the vehicle's geoms are in models/vehicle.xml; tests/test_contacts.py drives a vehicle into an
+# bits of the vehicle's geoms are in models/vehicle.xml; tests/test_throughput.py drives a vehicle into an
 # obstacle and into another vehicle).
 GROUND, SOLID = 1, 2
 FLOOR_BITS = (GROUND, 0)  # (contype, conaffinity)
