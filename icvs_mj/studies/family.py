@@ -89,16 +89,11 @@ def ring_poses(base: Scenario, n: int, obstacles: Sequence[Obstacle]) -> tuple[t
     """N poses on a ring of adjacent distance d_f (clockwise from the upper left like Eq. 61, headings 0),
     centred on the first reference point, moved back along -x (in 0.25 m steps) until every vehicle keeps
     d̲_o + ``OBSTACLE_START_MARGIN`` from every obstacle centre."""
-    if n < 3:
-        raise ValueError(f"a ring needs at least 3 vehicles, got {n}")
-    df = base.spacing.value
-    r = df / (2.0 * math.sin(math.pi / n))
-    cx, cy = base.reference.points[0]
-    th0 = math.pi / 2 + math.pi / n
+    from icvs_mj.studies.bench import ring_start
+
     keep = base.apf.do_min + OBSTACLE_START_MARGIN
     for shift in np.arange(0.0, 200.0, 0.25):
-        poses = tuple((cx - shift + r * math.cos(th0 - 2 * math.pi * k / n), cy + r * math.sin(th0 - 2 * math.pi * k / n),
-                       0.0) for k in range(n))
+        poses = ring_start(base, n, float(shift))
         if all(math.hypot(x - o.center[0], y - o.center[1]) > keep for x, y, _ in poses for o in obstacles):
             return poses
     raise ValueError("no ring start clear of the obstacles")  # pragma: no cover - 200 m always clears
