@@ -189,17 +189,23 @@ def _add_scan(sub):
     p.set_defaults(func=cmd_scan)
 
 
-def cmd_scan(args) -> int:
+def _refuse_to_clobber(out: Path, what: str, files: tuple[str, ...], force: bool) -> None:
+    """A sweep's output folder: not a file, and not holding an earlier sweep's outputs unless ``force``."""
     from icvs_mj.errors import OutputExistsError
+
+    if out.exists() and not out.is_dir():
+        raise OutputExistsError(f"output path {out} exists and is not a folder")
+    if (out / files[0]).exists() and not force:
+        raise OutputExistsError(f"output folder {out} already holds a {what}; pass --force to overwrite its "
+                                f"{', '.join(files[:-1])} and {files[-1]} (the run cache is kept, so finished runs "
+                                "are not redone) or choose another --out")
+
+
+def cmd_scan(args) -> int:
     from icvs_mj.studies.sweep import make_executor, scan
 
     out = Path(args.out) if args.out else Path("runs") / f"scan-{Path(args.scenario).stem}-{args.plant}"
-    if out.exists() and not out.is_dir():
-        raise OutputExistsError(f"output path {out} exists and is not a folder")
-    if (out / "scan.json").exists() and not args.force:
-        raise OutputExistsError(f"output folder {out} already holds a scan; pass --force to overwrite its scan.json, "
-                                "scan.csv and scan.png (the run cache is kept, so finished runs are not redone) "
-                                "or choose another --out")
+    _refuse_to_clobber(out, "scan", ("scan.json", "scan.csv", "scan.png"), args.force)
     executor = make_executor(args.dask) if args.dask else None
     try:
         res = scan(args.scenario, args.params, plant=args.plant, controller=args.controller,
@@ -355,18 +361,12 @@ def _add_study(sub):
 def cmd_study(args) -> int:
     import signal
 
-    from icvs_mj.errors import OutputExistsError
     from icvs_mj.studies.robustness import load_study, run_study
     from icvs_mj.studies.sweep import make_executor
 
     spec = load_study(args.spec, samples=args.samples, overrides=args.overrides)  # every cell checked first
     out = Path(args.out) if args.out else Path("runs") / f"study-{Path(args.spec).stem}"
-    if out.exists() and not out.is_dir():
-        raise OutputExistsError(f"output path {out} exists and is not a folder")
-    if (out / "study.json").exists() and not args.force:
-        raise OutputExistsError(f"output folder {out} already holds a study; pass --force to overwrite its study.json, "
-                                "runs.csv and report.md (the run cache is kept, so finished runs are not redone) or "
-                                "choose another --out")
+    _refuse_to_clobber(out, "study", ("study.json", "runs.csv", "report.md"), args.force)
 
     def terminate(signum, frame):  # SIGTERM like Ctrl-C: finished runs stay in the cache
         raise KeyboardInterrupt
