@@ -574,6 +574,7 @@ class Controller:
                               slots, formation)
         self.work = np.zeros(work_size(self.n))  # the buffer behind a ControlWork (see work_views)
         self.obstacle_motion = ObstacleMotion.from_scenario(scenario)
+        self._obstacles_at = math.nan  # the time the obstacle positions in self.law are for
         self.adaptive = name == "arc"
         self._kernel = None  # the compiled entry for compute_into's argument types (see fastcall)
 
@@ -597,8 +598,9 @@ class Controller:
     def move_obstacles(self, t: float) -> None:
         """Put the obstacles where they are at time t (the controller sees their current positions and
         velocities); a no-op for static obstacles.  Plants call it before a fused compiled step."""
-        if self.obstacle_motion.moving:
+        if self.obstacle_motion.moving and t != self._obstacles_at:  # once per instant, whoever asks first
             obstacle_state(float(t), self.obstacle_motion, self.law.obstacles, self.law.obstacle_velocity)
+            self._obstacles_at = t
 
     def new_command(self) -> Command:
         return Command.zeros(self.n)
