@@ -37,6 +37,7 @@ from numba import njit, types
 
 from icvs_mj.control.controller import (
     Controller,
+    command_size,
     command_views,
     control_kernel,
     gains_of,
@@ -97,6 +98,7 @@ mj_step_c = types.ExternalFunction("mj_step", types.void(types.intp, types.intp)
 
 TIP_COS = 0.5  # chassis z axis below 60° from vertical: tipped over
 DIVERGED_M = 60.0  # a vehicle this far from the attraction point has left the course
+SAMPLES_PER_RETURN = 100  # the compiled loop hands back to Python every this many output samples (progress, budget)
 
 
 @njit(cache=True)
@@ -429,16 +431,85 @@ def control_step_views(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene
     return clamped
 
 
+class SampleLayout:
+    """Where one output sample sits in a row of the run's record (``store_sample``): t, the loop state's
+    ``LOOP_FIELDS`` (gathered through ``loop_cols``), wheel slip (N, 2), lateral slip (N,), the applied τ
+    (N, 3) and the whole command buffer.  Indices are read off the named views themselves (views of an
+    ``arange``), so the layout cannot drift from ``loop_views`` or ``command_views``."""
+
+    LOOP_FIELDS = (("q", "q"), ("qd", "qd"), ("alpha", "alpha_used"), ("u", "u"), ("chassis_pose", "pose"),
+                   ("W", "W"), ("wheel_angle", "wheel_angle"))
+
+    def __init__(self, n: int, n_obstacles: int):
+        self.n = n
+        ls = loop_views(np.arange(loop_size(n, n_obstacles), dtype=float), n, n_obstacles)
+        self.loop_cols = np.concatenate([getattr(ls, f).ravel() for _, f in self.LOOP_FIELDS]).astype(np.int64)
+        self.loop_shapes = {key: getattr(ls, f).shape for key, f in self.LOOP_FIELDS}
+        self.commands = command_views(np.arange(command_size(n), dtype=float), n)
+        self.width = 1 + self.loop_cols.size + 6 * n + command_size(n)
+
+    def unpack(self, rec: np.ndarray, log: CommandLog) -> dict[str, np.ndarray]:
+        """The per-key arrays of the rows ``rec`` (K, width), and the command log's arrays filled from them."""
+        n, K = self.n, rec.shape[0]
+        out = {"t": rec[:, 0].copy()}
+        k = 1
+        for key, shape in self.loop_shapes.items():
+            size = int(np.prod(shape))
+            out[key] = rec[:, k:k + size].reshape((K,) + shape)
+            k += size
+        W = out.pop("W")
+        out["W_beta_cum"], out["W_beta_ctrl_cum"], out["W_d_cum"] = W[:, 0], W[:, 1], W[:, 2]
+        out["wheel_slip"] = rec[:, k:k + 2 * n].reshape(K, n, 2)
+        out["lateral_slip"] = rec[:, k + 2 * n:k + 3 * n]
+        applied = rec[:, k + 3 * n:k + 6 * n].reshape(K, n, 3)
+        cmd = rec[:, k + 6 * n:]
+        for name, arr in log.arrays.items():
+            src = "tau" if name == "tau_nominal" else name
+            arr[:K] = applied if name == "tau" else cmd[:, getattr(self.commands, src).astype(np.int64)]
+        return out
+
+
 @njit(cache=True)
-def run_periods(step, n_steps, stride, n_sub, m_ptr, d_ptr, timestep, t, warning, warn0, reported, qpos, qvel,
-                ctrl, xfrc, body_mass, body_inertia, scene, law, cwork, cmd_buffer, real, pert, mon, ls_buffer):
-    """Control periods from ``step`` (at time ``t``) with the physics stepped here, until one needs the Python
-    loop: returns (step, t, clamped, why) after the control step of ``step`` (``control_step``) when that
-    step is an output sample, the last, stops the run, lets a ring pair leave the bounds, or first clamps
+def store_sample(rec, cursor, t, ls, loop_cols, cmd_buffer, tau, r, lw):
+    """Row ``cursor[0]`` of ``rec`` := this control step's output sample (``SampleLayout``); cursor += 1."""
+    row = rec[cursor[0]]
+    cursor[0] += 1
+    row[0] = t
+    buf = ls.buffer
+    m = loop_cols.shape[0]
+    for j in range(m):
+        row[1 + j] = buf[loop_cols[j]]
+    n = ls.q.shape[0]
+    k = 1 + m
+    slip(ls.q, ls.qd, ls.wheel_rate, r, lw, row[k:k + 2 * n].reshape((n, 2)), row[k + 2 * n:k + 3 * n])
+    k += 3 * n
+    for i in range(n):
+        for c in range(3):
+            row[k + 3 * i + c] = tau[i, c]
+    k += 3 * n
+    for j in range(cmd_buffer.shape[0]):
+        row[k + j] = cmd_buffer[j]
+
+
+@njit(cache=True)
+def store_sample_buffer(rec, cursor, t, ls_buffer, n_obstacles, loop_cols, cmd_buffer, tau, r, lw):
+    """``store_sample`` from the loop state's buffer (the Python loop's entry)."""
+    store_sample(rec, cursor, t, loop_views(ls_buffer, tau.shape[0], n_obstacles), loop_cols, cmd_buffer, tau, r,
+                 lw)
+
+
+@njit(cache=True)
+def run_periods(step, n_steps, stride, chunk, n_sub, m_ptr, d_ptr, timestep, t, warning, warn0, reported, rec,
+                cursor, loop_cols, r, lw, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law, cwork,
+                cmd_buffer, real, pert, mon, ls_buffer):
+    """Control periods from ``step`` (at time ``t``) with the physics stepped and the output samples stored
+    here (``store_sample`` into ``rec``), until one needs the Python loop: returns (step, t, clamped, why)
+    after the control step (and its sample) of ``step`` when that step is the last, a multiple of ``chunk``
+    (progress and the wall-time budget), stops the run, lets a ring pair leave the bounds, or first clamps
     the barrier or cuts a command while ``reported`` [clamp, traction] is 0 (why = 0: the loop handles it
     and steps the physics itself); or after the physics of ``step`` raised a MuJoCo warning (``warning``,
-    the live counters, differ from ``warn0``; why = 1: the state is that of before the physics).  Time
-    advances as ``mj_step`` advances it (``time += timestep`` per physics step)."""
+    the live counters, differ from ``warn0``; why = 1: the state is that of before the physics, and its
+    sample is stored).  Time advances as ``mj_step`` advances it (``time += timestep`` per physics step)."""
     n = scene.qadr.shape[0]
     ls = loop_views(ls_buffer, n, mon.obstacles.shape[0])
     cmd = command_views(cmd_buffer, n)
@@ -446,7 +517,11 @@ def run_periods(step, n_steps, stride, n_sub, m_ptr, d_ptr, timestep, t, warning
     while True:
         clamped = control_step_views(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law, cwork,
                                      cmd_buffer, cmd, real, pert, mon, ls)
-        if (status[0] != 0.0 or status[4] != 0.0 or step % stride == 0 or step == n_steps
+        # a non-finite state or torque (code 1) is not stored: the result ends at the last finite sample
+        stored = status[0] != 1.0 and (step % stride == 0 or status[0] != 0.0 or step == n_steps)
+        if stored:
+            store_sample(rec, cursor, t, ls, loop_cols, cmd_buffer, cmd.tau, r, lw)
+        if (status[0] != 0.0 or status[4] != 0.0 or step % chunk == 0 or step == n_steps
                 or (clamped and reported[0] == 0.0) or (cwork[-1] != 0.0 and reported[1] == 0.0)):
             return step, t, clamped, 0
         t_step = t
@@ -455,6 +530,8 @@ def run_periods(step, n_steps, stride, n_sub, m_ptr, d_ptr, timestep, t, warning
             t += timestep
         for k in range(warning.shape[0]):
             if warning[k] != warn0[k]:
+                if not stored:
+                    store_sample(rec, cursor, t_step, ls, loop_cols, cmd_buffer, cmd.tau, r, lw)
                 return step, t_step, clamped, 1
         step += 1
 
@@ -591,16 +668,14 @@ class MuJoCoPlant:
         ls = LoopState.zeros(n, len(obst_r))
         ls.prev_yaw[:] = s.q0()[:, 2]
         ls.alpha[:] = controller.alpha0()
-        q, qd, u, alpha_used, wheel_rate = ls.q, ls.qd, ls.u, ls.alpha_used, ls.wheel_rate
-        pose, wheel_angle, W, status, left, outside = ls.pose, ls.wheel_angle, ls.W, ls.status, ls.left, ls.outside
+        status, left, outside = ls.status, ls.left, ls.outside
         cmd = controller.new_command()
-        wslip, lat = np.zeros((n, 2)), np.zeros(n)
         law, cwork, rdata = controller.law, controller.work, real.data
 
         pipeline.bind(self)
         pipeline.reset(n)
         fused = pipeline.fusable
-        state = SwarmState(q, qd)
+        state = SwarmState(ls.q, ls.qd)
         stages = StageRunner(pipeline, n, view=real.controller_state)
         tau, own = stages.tau, stages.measured  # the applied τ; the vehicles' own measurements
         filt = pipeline.filter
@@ -627,33 +702,25 @@ class MuJoCoPlant:
             return clamped
 
         log = CommandLog(K, n, filtered=not filt.passthrough)
-        rec = {k: np.zeros((K,) + shp) for k, shp in (
-            ("t", ()), ("q", (n, 3)), ("qd", (n, 3)), ("alpha", (n,)), ("u", (n, 2)), ("wheel_slip", (n, 2)),
-            ("lateral_slip", (n,)), ("chassis_pose", (n, 7)), ("wheel_angle", (n, 2)), ("W_beta_cum", (n,)),
-            ("W_beta_ctrl_cum", (n,)), ("W_d_cum", (n,)))}
+        layout = SampleLayout(n, nob)
+        rec = np.zeros((K, layout.width))  # one row per output sample (``store_sample``)
+        cursor = np.zeros(1, dtype=np.int64)  # the next row
+        loop_cols, wheel_r, half_track = layout.loop_cols, float(self.vehicle.wheel_radius), float(self.vehicle.half_track)
+        applied = cmd.tau if fused else tau
         if moving:  # where the physics has the moving obstacles (placed one control period before a sample)
-            rec["obstacles"] = np.zeros((K, len(obst_r), 2))
+            obstacles_rec = np.zeros((K, len(obst_r), 2))
             obstacle_geoms = np.asarray(idx.obstacle_geom)
         events: list[Event] = []
         completed = True
         clamp_reported = False
         traction_reported = False
-        k_out = 0
+        store_row = entry_point(store_sample_buffer, rec, cursor, t0, ls.buffer, nob, loop_cols, cmd.buffer, applied,
+                                wheel_r, half_track)
 
-        def store(t: float) -> None:  # one output sample of the current control step
-            nonlocal k_out
-            log.store(k_out, cmd, cmd.tau if fused else tau)
-            rec["t"][k_out] = t
-            for key, val in (("q", q), ("qd", qd), ("alpha", alpha_used), ("u", u), ("chassis_pose", pose),
-                             ("W_beta_cum", W[0]), ("W_beta_ctrl_cum", W[1]), ("W_d_cum", W[2]),
-                             ("wheel_angle", wheel_angle)):
-                rec[key][k_out] = val
-            slip(q, qd, wheel_rate, self.vehicle.wheel_radius, self.vehicle.half_track, wslip, lat)
-            rec["wheel_slip"][k_out] = wslip
-            rec["lateral_slip"][k_out] = lat
+        def store(t: float) -> None:  # one output sample of the current control step (the Python loop's)
             if moving:
-                rec["obstacles"][k_out] = d.geom_xpos[obstacle_geoms, :2]
-            k_out += 1
+                obstacles_rec[cursor[0]] = d.geom_xpos[obstacle_geoms, :2]
+            store_row(rec, cursor, t, ls.buffer, nob, loop_cols, cmd.buffer, applied, wheel_r, half_track)
 
         warnings = d.warning.number  # a live view: MuJoCo counts its warnings there
         warn0, warn_bytes = warnings.copy(), warnings.tobytes()
@@ -664,9 +731,11 @@ class MuJoCoPlant:
         compiled = fused and COMPILED_PHYSICS and self.compiled_loop and not moving
         reported = np.zeros(2)  # [clamp, traction] events already reported, as the compiled loop reads them
         m_ptr, d_ptr, timestep = m._address, d._address, float(m.opt.timestep)
-        periods = entry_point(run_periods, 0, n_steps, stride, n_sub, m_ptr, d_ptr, timestep, t0, warnings, warn0,
-                              reported, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law, cwork, cmd.buffer,
-                              rdata, pert, mon, ls.buffer) if compiled else None
+        chunk = stride * SAMPLES_PER_RETURN
+        periods = entry_point(run_periods, 0, n_steps, stride, chunk, n_sub, m_ptr, d_ptr, timestep, t0, warnings,
+                              warn0, reported, rec, cursor, loop_cols, wheel_r, half_track, qpos, qvel, ctrl, xfrc,
+                              body_mass, body_inertia, scene, law, cwork, cmd.buffer, rdata, pert, mon,
+                              ls.buffer) if compiled else None
         step_physics = mujoco.mj_step
         start = time.perf_counter()
         deadline = start + s.simulation.wall_time_limit
@@ -679,11 +748,11 @@ class MuJoCoPlant:
                     controller.move_obstacles(t)
                     d.mocap_pos[mocap, :2] = controller.law.obstacles[moving_k]
                 if compiled:
-                    step, t, clamped, why = periods(step, n_steps, stride, n_sub, m_ptr, d_ptr, timestep, t, warnings,
-                                                    warn0, reported, qpos, qvel, ctrl, xfrc, body_mass, body_inertia,
+                    step, t, clamped, why = periods(step, n_steps, stride, chunk, n_sub, m_ptr, d_ptr, timestep, t,
+                                                    warnings, warn0, reported, rec, cursor, loop_cols, wheel_r,
+                                                    half_track, qpos, qvel, ctrl, xfrc, body_mass, body_inertia,
                                                     scene, law, cwork, cmd.buffer, rdata, pert, mon, ls.buffer)
-                    if why == 1:  # MuJoCo warned during the physics of this step (see below)
-                        store(t)
+                    if why == 1:  # MuJoCo warned during the physics of this step (see below); its sample is stored
                         events.append(instability_event(idx, d.warning, warn0, t, dt))
                         completed = False
                         break
@@ -717,7 +786,8 @@ class MuJoCoPlant:
                 # a non-finite state or torque (code 1) is not stored: the result ends at the last finite sample
                 stored = code != 1 and (step % stride == 0 or code or step == n_steps)
                 if stored:
-                    store(t)
+                    if not compiled:  # the compiled loop stored it
+                        store(t)
                     if progress:
                         progress(step / max(1, n_steps))
                     if time.perf_counter() > deadline and step < n_steps:
@@ -754,17 +824,17 @@ class MuJoCoPlant:
         # restore the model's masses (the plant may run again)
         m.body_mass[:] = mass0
         m.body_inertia[:] = inertia0
-        K = k_out
-        arrays = assemble(s, controller, rec["t"][:K], rec["q"][:K], rec["qd"][:K], rec["alpha"][:K],
-                          log.truncate(K), u=rec["u"][:K],
-                          extra={k: rec[k][:K] for k in ("wheel_slip", "lateral_slip", "chassis_pose", "wheel_angle",
-                                                          "W_beta_cum", "W_beta_ctrl_cum", "W_d_cum", "obstacles")
-                                 if k in rec})
+        K = int(cursor[0])
+        out = layout.unpack(rec[:K], log)
+        if moving:
+            out["obstacles"] = obstacles_rec[:K]
+        arrays = assemble(s, controller, out.pop("t"), out.pop("q"), out.pop("qd"), out.pop("alpha"), log.truncate(K),
+                          u=out.pop("u"), extra=out)
         stage_arrays, stage_events = pipeline.outputs()
         arrays.update(stage_arrays)
         events += stage_events
         meta = base_meta(s, self.name, pipeline)
         meta.update(completed=bool(completed), interrupted=interrupted, realization=real.name, control_period=dt,
                     physics_steps=int(round(d.time / m.opt.timestep)), loop_wall_time_s=wall,
-                    t_end=float(rec["t"][K - 1]) if K else 0.0)
+                    t_end=float(rec[K - 1, 0]) if K else 0.0)
         return RunResult(arrays, meta, sorted(events, key=lambda e: e.time))
