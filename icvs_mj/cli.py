@@ -438,6 +438,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from icvs_mj.control.fastcall import plain_refcounts
+
+    plain_refcounts()  # this process is icvs-mj's own (see plain_refcounts)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

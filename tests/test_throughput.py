@@ -112,3 +112,37 @@ def test_vectorized_jacobian_is_the_per_column_one(paper_scenario, n, horizon):
     assert a.meta["nfev"] == b.meta["nfev"] > 0
     for key in a.arrays:
         np.testing.assert_array_equal(a.arrays[key], b.arrays[key], err_msg=key)
+
+
+_PLAIN_RUN = """
+import sys, numpy as np
+from icvs_mj.control.fastcall import plain_refcounts, refcounts_mode
+assert plain_refcounts() and refcounts_mode() == "plain"
+from icvs_mj.plants.mujoco.plant import MuJoCoPlant
+from icvs_mj.resources import scenario_path
+from icvs_mj.scenario import load_scenario
+from icvs_mj.studies.bench import with_horizon
+plant = MuJoCoPlant(with_horizon(load_scenario(scenario_path("paper")), 0.5))
+r = plant.run(plant.make_controller())
+np.savez(sys.argv[1], **r.arrays)
+"""
+
+
+def test_plain_refcounts_change_no_result(paper_scenario, tmp_path):
+    """The command line's plain reference counts (``fastcall.plain_refcounts``) are bookkeeping only: a run
+    in a process that uses them gives this process's (atomic) arrays bit for bit; here, after numba's runtime
+    has started, asking for them does nothing."""
+    import subprocess
+    import sys
+
+    from icvs_mj.control.fastcall import plain_refcounts, refcounts_mode
+
+    plant = MuJoCoPlant(with_horizon(paper_scenario, 0.5))
+    ref = plant.run(plant.make_controller())
+    assert not plain_refcounts() and refcounts_mode() == "atomic"
+    out = tmp_path / "plain.npz"
+    subprocess.run([sys.executable, "-c", _PLAIN_RUN, str(out)], check=True, timeout=600)
+    plain = np.load(out)
+    assert set(plain.files) == set(ref.arrays)
+    for key in plain.files:
+        np.testing.assert_array_equal(plain[key], ref.arrays[key], err_msg=key)

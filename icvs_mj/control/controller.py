@@ -354,8 +354,15 @@ def control_kernel(t, q, qd, alpha, law, scratch, out_buffer):
     ``out_buffer`` (no allocation); ``scratch`` is the buffer of a :class:`ControlWork`.  Returns the number
     of clamped barrier pairs (also in ``clamped[0]``)."""
     n = q.shape[0]
-    work = work_views(scratch, n)
-    out = command_views(out_buffer, n)
+    return control_kernel_views(t, q, qd, alpha, law, work_views(scratch, n), command_views(out_buffer, n))
+
+
+@njit(cache=True, inline="always")
+def control_kernel_views(t, q, qd, alpha, law, work, out):
+    """``control_kernel`` on the :class:`ControlWork` ``work`` and the :class:`Command` ``out`` themselves,
+    their views built once by the caller.  Inlined into its callers: a compiled call takes an atomic reference
+    count on every array it is handed, and this one is handed some sixty (docs/performance.md)."""
+    n = q.shape[0]
     g = gains_of(law)
     mdl = model_of(law)
     tau, tau_g1, tau_g2, tau_s, tau_r = out.tau, out.tau_g1, out.tau_g2, out.tau_s, out.tau_r
@@ -405,7 +412,8 @@ def control_kernel(t, q, qd, alpha, law, scratch, out_buffer):
     ks_all = work.ks  # heading-acceleration feedback of τ_s per vehicle: M̄⁻¹τ_s = -ks e3
     kr_all = work.kr  # ... and of τ_r (ARC) or τ_L (LQR)
     lat = g.lateral_offset
-    apf_k_a = apf_of(law).k_a
+    apf_k_a = apf.k_a
+    gamma_psi, psid_a, nu_rest, nu_safe = work.gamma_psi, work.psid_a, work.nu_rest, work.nu_safe
     for i in range(n):
         psi = q[i, 2]
         pa_i, pad_i = desired_heading(f[i, 0], f[i, 1], fd[i, 0], fd[i, 1], psi, qd[i, 2], g.heading_offset)
@@ -425,8 +433,8 @@ def control_kernel(t, q, qd, alpha, law, scratch, out_buffer):
         w2 = sg * m * ell * math.cos(psi)
         gamma_p[i, 0] = a1 - w1 / m * (b_a - a3)
         gamma_p[i, 1] = a2 - w2 / m * (b_a - a3)
-        work.gamma_psi[i] = b_a  # Γ_ψ
-        work.psid_a[i] = pad_i  # ψ̇^a, for τ_L
+        gamma_psi[i] = b_a  # Γ_ψ
+        psid_a[i] = pad_i  # ψ̇^a, for τ_L
         # β feedback of τ_s (Eq. 34) and τ_r (Eqs. 40-43) or τ_L (Eq. 70), as heading accelerations
         ks = 0.0
         kr = 0.0
@@ -463,10 +471,10 @@ def control_kernel(t, q, qd, alpha, law, scratch, out_buffer):
             ny += hy
         nu[i, 0] = nx
         nu[i, 1] = ny
-        work.nu_rest[i, 0] = rx
-        work.nu_rest[i, 1] = ry
-        work.nu_safe[i, 0] = nx - rx
-        work.nu_safe[i, 1] = ny - ry
+        nu_rest[i, 0] = rx
+        nu_rest[i, 1] = ry
+        nu_safe[i, 0] = nx - rx
+        nu_safe[i, 1] = ny - ry
 
     u = work.u
     ddot = work.ddot
@@ -505,7 +513,7 @@ def control_kernel(t, q, qd, alpha, law, scratch, out_buffer):
             mu[i, 1] -= gamma_p[i, 1]
     for i in range(n):
         psi = q[i, 2]
-        g1, g2, g3 = mass_multiply(m, inertia, ell, psi, sg, gamma_p[i, 0], gamma_p[i, 1], work.gamma_psi[i])
+        g1, g2, g3 = mass_multiply(m, inertia, ell, psi, sg, gamma_p[i, 0], gamma_p[i, 1], gamma_psi[i])
         tau_g1[i, 0] = g1 + nvec[i, 0]
         tau_g1[i, 1] = g2 + nvec[i, 1]
         tau_g1[i, 2] = g3 + nvec[i, 2]

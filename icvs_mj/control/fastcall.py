@@ -20,3 +20,42 @@ def entry_point(dispatcher, *args):
     if sig not in dispatcher.overloads:
         dispatcher.compile(sig)
     return dispatcher.overloads[sig].entry_point
+
+
+#: set to 1 to keep numba's atomic reference counts in the processes icvs-mj owns
+ATOMIC_REFCOUNTS_ENV = "ICVS_MJ_ATOMIC_REFCOUNTS"
+
+
+def plain_refcounts() -> bool:
+    """Make numba's reference counts plain (non-atomic) increments, in a process icvs-mj owns (the command
+    line, the sweep's pool workers); returns whether it took effect.
+
+    Every array a compiled call is handed, and every view it makes, takes an atomic increment and decrement
+    of the array's reference count.  The control step touches a few hundred named arrays, and the atomic
+    ones cost about twice the step itself on this hardware (docs/performance.md).  Atomicity guards
+    reference counts that threads change at the same time; icvs-mj's compiled code never releases the GIL
+    (no ``nogil``, no ``parallel``), so in its own processes only one thread ever runs it.  A process whose
+    other numba code releases the GIL must keep the atomic ones: the library never changes them on import,
+    and ``ICVS_MJ_ATOMIC_REFCOUNTS=1`` keeps them in the command line too.  It must run before numba's
+    runtime starts (the first compiled call); later it does nothing and returns False."""
+    import os
+
+    if os.environ.get(ATOMIC_REFCOUNTS_ENV, "") not in ("", "0"):
+        return False
+    try:
+        from numba.core.runtime import nrt, nrtdynmod
+    except ImportError:  # pragma: no cover - another numba layout: keep its defaults
+        return False
+    if getattr(nrt.rtsys, "_init", True) or not hasattr(nrtdynmod, "_disable_atomicity"):
+        return False
+    nrtdynmod._disable_atomicity = 1
+    return True
+
+
+def refcounts_mode() -> str:
+    """"plain" or "atomic": how numba's runtime in this process counts references."""
+    try:
+        from numba.core.runtime import nrtdynmod
+    except ImportError:  # pragma: no cover
+        return "atomic"
+    return "plain" if getattr(nrtdynmod, "_disable_atomicity", 0) else "atomic"

@@ -55,6 +55,7 @@ from typing import Any
 
 import numpy as np
 
+from icvs_mj.control.fastcall import refcounts_mode
 from icvs_mj.output import fmt
 from icvs_mj.resources import scenario_path
 from icvs_mj.scenario import Scenario, load_scenario, scenario_from_dict, scenario_to_dict
@@ -308,7 +309,8 @@ def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | No
     horizons = QUICK_HORIZONS if quick else FULL_HORIZONS
     sizes = QUICK_CONTROLLER_SIZES if quick else CONTROLLER_SIZES
     paper = load_scenario(scenario or PAPER_SCENARIO)
-    res: dict[str, Any] = {"quick": bool(quick), "repeat": repeat, "scenario": paper.name}
+    res: dict[str, Any] = {"quick": bool(quick), "repeat": repeat, "scenario": paper.name,
+                           "refcounts": refcounts_mode()}  # numba's reference counts here (fastcall.plain_refcounts)
     details: dict[str, Any] = {}
 
     # 1. raw mj_step of the paper's scene, zero ctrl
@@ -558,7 +560,8 @@ def format_table(result: dict[str, Any]) -> str:
     v = result.get("versions", {})
     head = (f"icvs-mj bench ({mode}, {result['repeat']} repetition{'s' if result['repeat'] != 1 else ''}; "
             f"median [min, max])  " + " ".join(f"{k} {v[k]}" for k in ("icvs_mj", "mujoco", "numpy", "scipy", "numba")
-                                                if k in v))
+                                                if k in v)
+            + f"  numba refcounts {result.get('refcounts', 'atomic')}")
     lines = [head, "-" * min(110, len(head))]
     lines += [f"{a.ljust(w0)}  {b.rjust(w1)}  {c}".rstrip() for a, b, c in rows]
     if scaling:

@@ -210,8 +210,12 @@ class RunCache:
 
 
 def _worker_init() -> None:
-    """Pool workers leave Ctrl-C to the parent, which cancels the sweep and stops them."""
+    """Pool workers leave Ctrl-C to the parent, which cancels the sweep and stops them; they are icvs-mj's
+    own processes, so numba's reference counts there are plain (``fastcall.plain_refcounts``)."""
+    from icvs_mj.control.fastcall import plain_refcounts
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    plain_refcounts()
 
 
 def process_pool(workers: int | None = None) -> cf.ProcessPoolExecutor:

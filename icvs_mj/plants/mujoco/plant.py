@@ -39,11 +39,12 @@ from icvs_mj.control.controller import (
     Controller,
     command_size,
     command_views,
-    control_kernel,
+    control_kernel_views,
     gains_of,
     reference_of,
     spacing_of,
     take,
+    work_views,
 )
 from icvs_mj.control.fastcall import entry_point
 from icvs_mj.control.heading import wrap_angle
@@ -341,7 +342,7 @@ def loop_views(buf, n, n_obstacles):
                      buf)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def observe_views(qpos, qvel, scene, ls):
     """``observe`` on the :class:`LoopState` ``ls`` itself (its views built once by the caller: building
     them costs about as much as reading the state)."""
@@ -370,7 +371,7 @@ def finish_step(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd_buffer, 
                  real, pert, mon, loop_views(ls_buffer, n, mon.obstacles.shape[0]))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def finish_views(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd, tau, bq, bqd, real, pert, mon, ls):
     """``finish_step`` on the :class:`Command` ``cmd`` and the :class:`LoopState` ``ls`` themselves."""
     n = bq.shape[0]
@@ -414,19 +415,19 @@ def control_step(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law,
     call: observe → the realization's controller view → control → finish_step.  Returns the number of
     clamped barrier pairs."""
     n = scene.qadr.shape[0]
-    return control_step_views(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law, cwork, cmd_buffer,
+    return control_step_views(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law, work_views(cwork, n),
                               command_views(cmd_buffer, n), real, pert, mon, loop_views(ls_buffer, n,
                                                                                         mon.obstacles.shape[0]))
 
 
-@njit(cache=True)
-def control_step_views(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law, cwork, cmd_buffer, cmd, real,
-                       pert, mon, ls):
-    """``control_step`` with the views of the command (``cmd``, of ``cmd_buffer``) and of the loop state
-    (``ls``) built once by the caller."""
+@njit(cache=True, inline="always")
+def control_step_views(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law, work, cmd, real, pert, mon,
+                       ls):
+    """``control_step`` with the views of the controller's work (``work``), the command (``cmd``) and the
+    loop state (``ls``) built once by the caller."""
     observe_views(qpos, qvel, scene, ls)
     control_point_state(ls.q, ls.qd, real.offset, ls.qc, ls.qdc)
-    clamped = control_kernel(t, ls.qc, ls.qdc, ls.alpha, law, cwork, cmd_buffer)
+    clamped = control_kernel_views(t, ls.qc, ls.qdc, ls.alpha, law, work, cmd)
     finish_views(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd, cmd.tau, ls.q, ls.qd, real, pert, mon, ls)
     return clamped
 
@@ -513,10 +514,11 @@ def run_periods(step, n_steps, stride, chunk, n_sub, m_ptr, d_ptr, timestep, t, 
     n = scene.qadr.shape[0]
     ls = loop_views(ls_buffer, n, mon.obstacles.shape[0])
     cmd = command_views(cmd_buffer, n)
+    work = work_views(cwork, n)
     status = ls.status
     while True:
-        clamped = control_step_views(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law, cwork,
-                                     cmd_buffer, cmd, real, pert, mon, ls)
+        clamped = control_step_views(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law, work, cmd,
+                                     real, pert, mon, ls)
         # a non-finite state or torque (code 1) is not stored: the result ends at the last finite sample
         stored = status[0] != 1.0 and (step % stride == 0 or status[0] != 0.0 or step == n_steps)
         if stored:
