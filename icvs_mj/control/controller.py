@@ -30,7 +30,12 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from icvs_mj.control.barrier import ring_barrier, transformed_constraint_input
+from icvs_mj.control.barrier import (
+    ring_barrier,
+    ring_barrier_heading,
+    transformed_constraint_input,
+    transformed_constraint_input_rows,
+)
 from icvs_mj.control.fastcall import entry_point
 from icvs_mj.control.guidance import (
     APFGains,
@@ -69,6 +74,8 @@ class ControlGains(NamedTuple):
     eta_max: float  # |η| at which the barrier is clamped
     lateral_offset: float  # L of a look-ahead control point (0: the paper's axle point)
     heading_nullspace: bool  # β feedback inside the barrier's null space (needs lateral_offset > 0)
+    margin_offset: float  # L of the heading-aware ring bound b = ē - L σ(Δψ) (``barrier``); 0 = the constant ē
+    margin_smoothing: float  # ε of σ = sqrt(ε² + ‖h_k - h_j‖²) (used when margin_offset > 0)
 
 
 #: The scalars of a ControlLaw, by name: one record (numpy structured scalar) of the fields of ControlGains,
@@ -156,7 +163,8 @@ def gains_of(law) -> ControlGains:
     return ControlGains(p.gains_controller, p.gains_lambda_a, p.gains_P, p.gains_k_beta, p.gains_k1, p.gains_k2,
                         p.gains_eps_omega, p.gains_Kp, p.gains_Kd, p.gains_kappa, p.gains_K_L,
                         p.gains_robust_gain_cap, p.gains_heading_offset, p.gains_ebar, p.gains_eta_max,
-                        p.gains_lateral_offset, p.gains_heading_nullspace)
+                        p.gains_lateral_offset, p.gains_heading_nullspace, p.gains_margin_offset,
+                        p.gains_margin_smoothing)
 
 
 @njit(cache=True, inline="always")
@@ -283,15 +291,19 @@ class ControlWork(NamedTuple):
     d_safe: np.ndarray  # (N, 2) ... of the safety part, projected into the barrier's null space
     d_rest: np.ndarray  # (N, 2) ... of the rest
     frac: np.ndarray  # (N, 3) the fractions (σ, s1, s2) that fitted (``traction.shape_demands``)
-    cut: np.ndarray  # (1,) vehicles whose barrier part did not fit this evaluation
     tgt: np.ndarray  # (N, 2) each vehicle's attraction target (p_a, or its slot: ``guidance.formation_targets``)
     tgtd: np.ndarray  # (N, 2) ... and its velocity
     padd: np.ndarray  # (2,) p̈_a (``apf.feedforward``)
+    row_k: np.ndarray  # (N, 2) heading-aware ring bound: the row of G at vehicle k (``ring_barrier_heading``)
+    row_j: np.ndarray  # (N, 2) ... and (negated) at vehicle k+1
+    h1_rest: np.ndarray  # (N,) ... the part of h1 that does not depend on Γ
+    cut: np.ndarray  # (1,) vehicles whose barrier part did not fit this evaluation; last: the compiled MuJoCo
+    #                   loop reads it as the buffer's final element
 
 
 def work_size(n: int) -> int:
     """Length of the flat buffer behind a :class:`ControlWork` for N vehicles (``work_views``' layout)."""
-    return 7 + 51 * n
+    return 7 + 56 * n
 
 
 @njit(cache=True)
@@ -324,18 +336,22 @@ def work_views(buf, n):
     d_safe, k = take(buf, k, 2 * n)
     d_rest, k = take(buf, k, 2 * n)
     frac, k = take(buf, k, 3 * n)
-    cut, k = take(buf, k, 1)
     tgt, k = take(buf, k, 2 * n)
     tgtd, k = take(buf, k, 2 * n)
     padd, k = take(buf, k, 2)
+    row_k, k = take(buf, k, 2 * n)
+    row_j, k = take(buf, k, 2 * n)
+    h1_rest, k = take(buf, k, n)
+    cut, k = take(buf, k, 1)
     if k != buf.shape[0]:
         raise ValueError("control work buffer of the wrong length")
     return ControlWork(pa, pad, fd.reshape((n, 2)), gamma_p.reshape((n, 2)), gamma_psi, psid_a, nu.reshape((n, 2)),
                        cq.reshape((n, 3)), ks, kr, u.reshape((n, 2)), ddot, kappa, xid, dxi, ddxi, edot,
                        mu.reshape((n, 2)), h1, solve.reshape((8, n)), nu_zero.reshape((n, 2)),
                        nu_safe.reshape((n, 2)), nu_rest.reshape((n, 2)), acc_b.reshape((n, 2)),
-                       d_safe.reshape((n, 2)), d_rest.reshape((n, 2)), frac.reshape((n, 3)), cut,
-                       tgt.reshape((n, 2)), tgtd.reshape((n, 2)), padd)
+                       d_safe.reshape((n, 2)), d_rest.reshape((n, 2)), frac.reshape((n, 3)),
+                       tgt.reshape((n, 2)), tgtd.reshape((n, 2)), padd, row_k.reshape((n, 2)),
+                       row_j.reshape((n, 2)), h1_rest, cut)
 
 
 @njit(cache=True, inline="always")
@@ -345,6 +361,18 @@ def smoothing_factor(Pi: float, eps: float) -> float:
     if a >= eps:
         return 1.0
     return math.sin(a / eps * 0.5 * math.pi)
+
+
+@njit(cache=True, inline="always")
+def barrier_input(heading_bound, work, xi, xid, dxi, dfdd, gamma_p, nu, Kp, Kd, mu):
+    """μ* of Eq. 30 for the null-space input ``nu`` (and h1 into ``work.h1``) from the barrier terms already
+    in ``work``: the constant-bound barrier, or the heading-aware one (``barrier.ring_barrier_heading``)."""
+    if heading_bound:
+        transformed_constraint_input_rows(work.row_k, work.row_j, work.h1_rest, xi, xid, dxi, gamma_p, nu, Kp, Kd,
+                                          mu, work.h1, work.solve)
+    else:
+        transformed_constraint_input(work.u, work.kappa, xi, xid, dxi, work.ddxi, work.edot, dfdd, gamma_p, nu, Kp,
+                                     Kd, mu, work.h1, work.solve)
 
 
 @njit(cache=True)
@@ -475,12 +503,15 @@ def control_kernel(t, q, qd, alpha, law, scratch, out_buffer):
     dxi = work.dxi
     ddxi = work.ddxi
     edot = work.edot
-    clamped = ring_barrier(p, pd, df, dfd, g.ebar, g.eta_max, d, u, ddot, kappa, xi, xid, dxi, ddxi,
-                           edot)
+    heading_bound = g.margin_offset > 0.0
+    if heading_bound:
+        clamped = ring_barrier_heading(q, qd, df, dfd, dfdd, g.ebar, g.margin_offset, g.margin_smoothing,
+                                       g.eta_max, d, work.row_k, work.row_j, work.h1_rest, xi, xid, dxi)
+    else:
+        clamped = ring_barrier(p, pd, df, dfd, g.ebar, g.eta_max, d, u, ddot, kappa, xi, xid, dxi, ddxi,
+                               edot)
     mu = work.mu
-    h1 = work.h1
-    transformed_constraint_input(u, kappa, xi, xid, dxi, ddxi, edot, dfdd, gamma_p, nu, g.Kp, g.Kd,
-                                 mu, h1, work.solve)
+    barrier_input(heading_bound, work, xi, xid, dxi, dfdd, gamma_p, nu, g.Kp, g.Kd, mu)
     work.cut[0] = 0.0
     if law.traction.shape[0] > 0:
         # demand shaping (``traction``): μ* = G⁺w/ξ' + P ν is affine in ν, so the barrier's part (ν = 0) and
@@ -488,12 +519,9 @@ def control_kernel(t, q, qd, alpha, law, scratch, out_buffer):
         # acceleration Γ_xy + μ is then fitted to what the tires and motors give, barrier first
         acc_b, d_safe, d_rest = work.acc_b, work.d_safe, work.d_rest
         work.nu_zero[:, :] = 0.0
-        transformed_constraint_input(u, kappa, xi, xid, dxi, ddxi, edot, dfdd, gamma_p, work.nu_zero, g.Kp, g.Kd,
-                                     acc_b, h1, work.solve)
-        transformed_constraint_input(u, kappa, xi, xid, dxi, ddxi, edot, dfdd, gamma_p, work.nu_safe, g.Kp, g.Kd,
-                                     d_safe, h1, work.solve)
-        transformed_constraint_input(u, kappa, xi, xid, dxi, ddxi, edot, dfdd, gamma_p, work.nu_rest, g.Kp, g.Kd,
-                                     d_rest, h1, work.solve)
+        barrier_input(heading_bound, work, xi, xid, dxi, dfdd, gamma_p, work.nu_zero, g.Kp, g.Kd, acc_b)
+        barrier_input(heading_bound, work, xi, xid, dxi, dfdd, gamma_p, work.nu_safe, g.Kp, g.Kd, d_safe)
+        barrier_input(heading_bound, work, xi, xid, dxi, dfdd, gamma_p, work.nu_rest, g.Kp, g.Kd, d_rest)
         for i in range(n):
             for k in range(2):
                 d_safe[i, k] -= acc_b[i, k]
@@ -543,13 +571,19 @@ class Controller:
     barrier clamp (see ``barrier``).  ``traction`` (``icvs_mj.control.traction.traction_constants``; not the
     paper's, set by the ``lookahead`` realization) fits the commanded planar acceleration of every vehicle to
     what its tires and motors can give, the barrier's part first (``traction.shape_demands``).
+    ``ring_margin_offset`` L > 0 (not the paper's; the ``lookahead`` realization's heading-aware margin)
+    keeps each ring distance of the control points inside the state-dependent bound
+    |d - d_f| < ē - L sqrt(ε² + ‖h_k - h_j‖²), ε = ``ring_margin_smoothing``, which keeps the axle points
+    inside the paper's |d - d_f| < ē (``barrier``, ``ring_barrier_heading``); the kernel then takes the
+    heading accelerations from the control points' rolling kinematics L ψ̈ = h⊥·c̈ - v ψ̇.
     """
 
     #: |η| at which the barrier is clamped (see ``barrier``); 1 - 1e-9 keeps ξ finite (|ξ| ≤ 10.7).
     eta_max = 1.0 - 1e-9
 
     def __init__(self, scenario, controller: str | None = None, *, heading_lateral_offset: float = 0.0,
-                 eta_max: float | None = None, traction: np.ndarray | None = None):
+                 eta_max: float | None = None, traction: np.ndarray | None = None,
+                 ring_margin_offset: float = 0.0, ring_margin_smoothing: float = 0.0):
         self.scenario = scenario
         c = scenario.control
         name = controller or c.controller
@@ -562,7 +596,8 @@ class Controller:
             Kp=c.Kp, Kd=c.Kd, kappa=c.kappa, K_L=c.K_L, robust_gain_cap=float(c.robust_gain_cap),
             heading_offset=c.heading_offset, ebar=scenario.spacing.error_bound,
             eta_max=float(self.eta_max if eta_max is None else eta_max),
-            lateral_offset=float(heading_lateral_offset), heading_nullspace=bool(heading_lateral_offset > 0))
+            lateral_offset=float(heading_lateral_offset), heading_nullspace=bool(heading_lateral_offset > 0),
+            margin_offset=float(ring_margin_offset), margin_smoothing=float(ring_margin_smoothing))
         spacing = SpacingProfile.from_scenario(scenario.spacing)
         df0 = reference_distance(0.0, spacing)[0]
         slots = formation_slots(scenario.apf.attraction, scenario.q0(), df0)
