@@ -160,6 +160,11 @@ SATURATIONS = Registry("saturation", {"yaw_priority": True, "clip": False}, docs
     "yaw_priority": "keep the yaw (differential) part, give the forward part what is left",
     "clip": "clip each wheel on its own"})
 
+#: ``mujoco.ring_margin``: how the lookahead realization tightens the ring bound for its control points
+RING_MARGINS = Registry("ring margin", {"worst_case": False, "heading": True}, docs={
+    "worst_case": "the constant ē - 2L (any headings)",
+    "heading": "the state-dependent ē - L sqrt(ε² + ‖h_i - h_j‖²): exact at equal headings up to L ε"})
+
 #: ``uncertainty.kind``: the shape of a Table 2 disturbance component (True: cos)
 DISTURBANCE_KINDS = Registry("disturbance kind", {"sin": False, "cos": True})
 
@@ -195,5 +200,6 @@ QP_SOLVERS = Registry("QP solver", {"daqp": "icvs_mj.pipeline.qp:solve_daqp",
     "clarabel": "interior point, sparse"})
 
 __all__ = ["Registry", "UnknownNameError", "did_you_mean", "CONTROLLERS", "SPACING_PROFILES", "MODEL_VARIANTS",
-           "SOLVERS", "INTEGRATORS", "REALIZATIONS", "ATTRACTIONS", "COHESIONS", "SATURATIONS", "DISTURBANCE_KINDS", "PLANTS", "SENSING",
+           "SOLVERS", "INTEGRATORS", "REALIZATIONS", "ATTRACTIONS", "COHESIONS", "SATURATIONS", "RING_MARGINS",
+           "DISTURBANCE_KINDS", "PLANTS", "SENSING",
            "COMMUNICATION", "FILTERS", "QP_SOLVERS"]

@@ -39,6 +39,7 @@ from icvs_mj.registry import (
     PLANTS,
     QP_SOLVERS,
     REALIZATIONS,
+    RING_MARGINS,
     SATURATIONS,
     SENSING,
     SOLVERS,
@@ -245,6 +246,8 @@ class MuJoCo:
     heading_offset: float = 0.5  # f0, m/s, regularising ψ^a where |f| -> 0 (lookahead realization)
     saturation: Annotated[str, SATURATIONS] = "yaw_priority"  # wheel-torque limiting
     barrier_clamp: float = 0.99  # |η| at which the lookahead controller's barrier is clamped
+    ring_margin: Annotated[str, RING_MARGINS] = "worst_case"  # lookahead: ring bound of the control points, ē - 2L or heading-aware ē - L sqrt(ε² + ‖h_i - h_j‖²)
+    ring_margin_smoothing: float = 0.1  # ε of the heading-aware ring margin: at equal headings it takes L ε of ē
     settle_time: float = 0.2  # s of zero torque before t = 0 so the contacts reach equilibrium
     stop_on_collision: bool = True  # end the run at the first vehicle-vehicle or vehicle-obstacle contact
     output_dt: float = 0.01
@@ -443,7 +446,8 @@ _BOUNDS: dict[type, dict[str, _Range]] = {
     Simulation: {name: _GT0 for name in ("horizon", "rtol", "atol", "max_step", "output_dt", "wall_time_limit")},
     MuJoCo: {
         **{name: _GT0 for name in ("timestep", "control_period", "floor_friction", "torque_limit", "lookahead",
-                                   "output_dt", "robust_gain_cap", "motor_no_load_speed", "sampled_gain_margin")},
+                                   "output_dt", "robust_gain_cap", "motor_no_load_speed", "sampled_gain_margin",
+                                   "ring_margin_smoothing")},
         "heading_offset": _GE0,
         "traction_utilisation": _Range(lo=0.0, hi=1.0),
         "settle_time": _GE0,

@@ -27,7 +27,11 @@ named bundle of choices that sits between the controller and the wheels (chosen 
     * a barrier clamp at |η| = ``mujoco.barrier_clamp`` (0.99): where contact physics pushes a pair to its
       bound, the barrier keeps pushing back with bounded strength instead of the ξ'' ~ 1/(1-η²)² blow-up;
     * margins: the axle points stay inside the paper's bounds when the control points stay inside bounds
-      tightened by the offset (|d_axle - d_c| ≤ 2L, |d_o,axle - d_o,c| ≤ L): ē - 2L, d̲ + 2L, d̲_o + L;
+      tightened by the offset (|d_axle - d_c| ≤ L‖h_i - h_j‖ ≤ 2L, |d_o,axle - d_o,c| ≤ L): d̲ + 2L, d̲_o + L
+      and, for the ring barrier (``mujoco.ring_margin``), the constant ē - 2L (``worst_case``) or the
+      heading-aware ē - L sqrt(ε² + ‖h_i - h_j‖²) (``heading``; the barrier then carries the bound's
+      derivatives, ``icvs_mj.control.barrier.ring_barrier_heading``), which takes only L ε where the headings
+      are equal (as at t = 0 of every paper case);
     * the robust gain limited by the sampled β loop's stability (``mujoco.sampled_gain_margin``, see
       :func:`sampled_gain_limit`; optionally also a fixed ``mujoco.robust_gain_cap``) and ψ^a regularised with
       ``mujoco.heading_offset`` f0 where |f| → 0;
@@ -52,6 +56,7 @@ from numba import njit
 from icvs_mj.control.traction import traction_constants
 from icvs_mj.errors import ScenarioError
 from icvs_mj.plants.mujoco.vehicle import NonholonomicVehicle
+from icvs_mj.registry import RING_MARGINS
 from icvs_mj.scenario import Scenario
 
 
@@ -196,20 +201,25 @@ class LookaheadRealization(Realization):
         mj = scenario.mujoco
         self.offset = L = mj.lookahead
         self.yaw_priority = mj.saturation == "yaw_priority"
+        self.heading_margin = RING_MARGINS[mj.ring_margin]
         sp, apf = scenario.spacing, scenario.apf
-        if sp.error_bound - 2 * L <= 0 or apf.d_min + 2 * L >= apf.d_max or apf.do_min + L >= apf.do_max:
+        ebar_min = sp.error_bound - ring_margin_bound(L, mj.ring_margin_smoothing, self.heading_margin)
+        if ebar_min <= 0 or apf.d_min + 2 * L >= apf.d_max or apf.do_min + L >= apf.do_max:
             raise ScenarioError(f"mujoco.lookahead: the offset L = {L} leaves no room for the tightened bounds "
-                                f"(ē - 2L = {sp.error_bound - 2 * L:g}, d̲ + 2L = {apf.d_min + 2 * L:g} vs "
+                                f"(ring bound ≥ {ebar_min:g} by mujoco.ring_margin = {mj.ring_margin!r}, "
+                                f"d̲ + 2L = {apf.d_min + 2 * L:g} vs "
                                 f"d̄ = {apf.d_max:g}, d̲_o + L = {apf.do_min + L:g} vs d̄_o = {apf.do_max:g})",
                                 field="mujoco.lookahead", value=L)
 
     def controller_scenario(self) -> Scenario:
         """The scenario the controller is built from: the paper's, with this realization's named pieces."""
         s, L, mj = self.scenario, self.offset, self.scenario.mujoco
+        # the heading-aware margin is applied by the controller's barrier itself (ring_margin_offset)
+        ebar = s.spacing.error_bound if self.heading_margin else s.spacing.error_bound - 2 * L
         return dataclasses.replace(
             s,
             model=dataclasses.replace(s.model, variant="point"),
-            spacing=dataclasses.replace(s.spacing, error_bound=s.spacing.error_bound - 2 * L),
+            spacing=dataclasses.replace(s.spacing, error_bound=ebar),
             apf=dataclasses.replace(s.apf, d_min=s.apf.d_min + 2 * L, do_min=s.apf.do_min + L),
             control=dataclasses.replace(s.control, robust_gain_cap=min(s.control.robust_gain_cap, mj.robust_gain_cap,
                                                                       sampled_gain_limit(s)),
@@ -219,6 +229,9 @@ class LookaheadRealization(Realization):
     def controller_options(self) -> dict:
         opts = {"heading_lateral_offset": self.offset, "eta_max": self.scenario.mujoco.barrier_clamp}
         mj = self.scenario.mujoco
+        if self.heading_margin:
+            opts["ring_margin_offset"] = self.offset
+            opts["ring_margin_smoothing"] = mj.ring_margin_smoothing
         if mj.traction_utilisation > 0:
             if self.wheel_load is None:
                 raise ScenarioError("mujoco.traction_utilisation > 0 needs the wheels' normal load (a plant-built "
@@ -228,6 +241,12 @@ class LookaheadRealization(Realization):
                 v.mass, v.com_offset, v.inertia, v.wheel_radius, v.half_track, v.wheel_spin_inertia, self.wheel_load,
                 mj.floor_friction, mj.traction_utilisation, mj.torque_limit, mj.motor_no_load_speed, self.offset)
         return opts
+
+
+def ring_margin_bound(L: float, eps: float, heading: bool) -> float:
+    """The largest tightening of the ring bound ē the lookahead realization can take, over all headings:
+    2L (``worst_case``), or L sqrt(4 + ε²) (``heading``: L σ(π), σ = sqrt(ε² + ‖h_i - h_j‖²))."""
+    return L * math.sqrt(4.0 + eps * eps) if heading else 2.0 * L
 
 
 def sampled_gain_limit(scenario: Scenario) -> float:
