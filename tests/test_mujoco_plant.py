@@ -103,3 +103,24 @@ def test_cli_mujoco_run_and_scene(tmp_path, capsys):
     model = mujoco.MjModel.from_xml_path(str(xml))
     assert model.nu == 8 and mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "obstacle2") >= 0
     assert main(["scene", str(SCENARIOS / "paper.toml"), "-o", str(xml)]) == 2  # no silent overwrite
+
+
+@pytest.mark.parametrize("name, margin", [("exponential", "heading"), ("cosine", "worst_case")])
+def test_time_varying_spacing_with_the_papers_gains_held_by_demand_shaping(name, margin):
+    """Figs. 18-19 with K_p = 12, K_d = 6 on MuJoCo: the barrier asks 5-9 m/s² of control points at rest whose
+    tires give 1.6-2 m/s² along it, so a traction event is recorded at t = 0; with the demands fitted to the
+    tires (ρ = 0.8) the first 5 s stay inside the barrier's bounds, with no contact, where the unshaped runs
+    leave them (exponential at 0.9 s and collides at 1.7 s, cosine at 4.1 s).  The heading-aware margin
+    starts unclamped (equal headings); the worst-case margin ē - 2L starts clamped (|e| = 2.18 > 1.9)."""
+    s = load_scenario(SCENARIOS / f"{name}.toml", ["simulation.horizon=5", "mujoco.traction_utilisation=0.8",
+                                                   f"mujoco.ring_margin={margin}"])
+    assert (s.control.Kp, s.control.Kd) == (12.0, 6.0)
+    r = simulate(s, "mujoco", "nominal")
+    m = compute_metrics(r, s)
+    assert m["completed"] and m["t_end"] == pytest.approx(5.0, abs=1e-6)
+    assert m["time_outside_barrier_bounds_s"] == 0.0 and m["barrier_events"] == []
+    assert m["min_pair_distance"] > 2 * s.vehicle.envelope_radius
+    assert m["min_obstacle_distance"] > s.apf.do_min
+    kinds = [e["kind"] for e in m["events"]]
+    assert kinds[0] == "traction" and m["events"][0]["time"] == 0.0
+    assert ("barrier_clamp" in kinds) == (margin == "worst_case")
