@@ -524,7 +524,7 @@ def run_periods(step, n_steps, stride, chunk, n_sub, m_ptr, d_ptr, timestep, t, 
         if stored:
             store_sample(rec, cursor, t, ls, loop_cols, cmd_buffer, cmd.tau, r, lw)
         if (status[0] != 0.0 or status[4] != 0.0 or step % chunk == 0 or step == n_steps
-                or (clamped and reported[0] == 0.0) or (cwork[-1] != 0.0 and reported[1] == 0.0)):
+                or (clamped and reported[0] == 0.0) or (work.cut[0] != 0.0 and reported[1] == 0.0)):
             return step, t, clamped, 0
         t_step = t
         for _ in range(n_sub):
@@ -673,6 +673,7 @@ class MuJoCoPlant:
         status, left, outside = ls.status, ls.left, ls.outside
         cmd = controller.new_command()
         law, cwork, rdata = controller.law, controller.work, real.data
+        cut = work_views(cwork, n).cut  # (1,) vehicles whose barrier demand did not fit this step (traction)
 
         pipeline.bind(self)
         pipeline.reset(n)
@@ -773,10 +774,10 @@ class MuJoCoPlant:
                         events.append(Event(t, "barrier", f"ring pair {pair} left the barrier's bounds "
                                             f"({df - ebar:g}, {df + ebar:g}) m: d = {outside[kk]:.3f} m",
                                             pair=pair, value=float(outside[kk])))
-                if cwork[-1] and not traction_reported:
+                if cut[0] and not traction_reported:
                     traction_reported = True
                     reported[1] = 1.0
-                    events.append(Event(t, "traction", f"{int(cwork[-1])} vehicle(s) cannot realise the barrier's "
+                    events.append(Event(t, "traction", f"{int(cut[0])} vehicle(s) cannot realise the barrier's "
                                         f"demanded acceleration inside ρ = {mj.traction_utilisation:g} of the friction "
                                         f"circle (μ = {mj.floor_friction:g}, wheel load {self.wheel_load:.0f} N) and "
                                         "the motors' envelope: the command is cut to what fits (a physical limit)"))
