@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import difflib
 import importlib
+import math
 from collections.abc import Iterator, Mapping
 from typing import Any
 
@@ -128,15 +129,21 @@ MODEL_VARIANTS = Registry("model variant", {"paper": (1.0, 1.0), "rigid": (-1.0,
                                 "point": "M = diag(m, m, I), C q̇ = 0 (not the paper's)"})
 
 #: ``apf.attraction``: where Eq. 6's attraction pulls each vehicle (``control.guidance``); the code the kernel takes
-ATTRACTIONS = Registry("attraction", {"point": 0, "slots": 1, "polygon": 2}, docs={
+ATTRACTIONS = Registry("attraction", {"point": 0, "slots": 1, "polygon": 2, "auto": 3}, docs={
     "point": "every vehicle to the one point p_a (Eq. 6, the paper)",
+    "auto": "point when every distance of the formation (the regular N-gon at the smallest d_f) is below d̄, "
+            "else slots (control.guidance.formation_guidance; the paper on its own scenarios)",
     "slots": "vehicle i to its own slot p_a + R(ψ_ref) s_i, s_i its start offset from the swarm's centroid (not the paper's)",
     "polygon": "vehicle i to its vertex of the regular N-gon of adjacent distance d_f around p_a (not the paper's)"})
 
-#: ``apf.cohesion``: which pairs Eq. 8's upper-bound (cohesion) term pulls together; the code the kernel takes
-COHESIONS = Registry("cohesion", {"all": 0, "adjacent": 1}, docs={
+#: ``apf.cohesion``: which pairs Eq. 8's upper-bound (cohesion) term pulls together; the payload is the largest
+#: ring separation min(|i - j|, N - |i - j|) the kernel applies it to (inf: every pair; ``auto`` is resolved
+#: per scenario by ``control.guidance.formation_guidance``)
+COHESIONS = Registry("cohesion", {"all": math.inf, "adjacent": 1.0, "auto": None}, docs={
     "all": "every pair farther than d̄ (Eq. 8's sum over all j, the paper)",
-    "adjacent": "only ring neighbours (i, i+1 mod N): a ring wider than d̄ is not pulled in (not the paper's)"})
+    "adjacent": "only ring neighbours (i, i+1 mod N): a ring wider than d̄ is not pulled in (not the paper's)",
+    "auto": "the pairs whose distance in the formation (the regular N-gon at the smallest d_f) is below d̄: "
+            "every pair, i.e. the paper, when the whole formation is within d̄"})
 
 #: ``simulation.solver``: the analytic plant's stiff scipy integrator
 SOLVERS = Registry("solver", {"BDF": "scipy.integrate:BDF", "Radau": "scipy.integrate:Radau",

@@ -155,8 +155,8 @@ class APF:
     do_max: float = 8.0  # d̄_o, m, obstacle activation radius
     repulsion_hold: float = 0.0  # δ, m: inside d̲ + δ (d̲_o + δ) Eq. 8's repulsion keeps its push at d̲ + δ instead of a pole and zero; 0 = the paper
     feedforward: float = 0.0  # φ: f^a = φ ṗ_a + k_a (target - p), the target's velocity asked for instead of a lag |ṗ_a|/k_a; 0 = the paper
-    cohesion: Annotated[str, COHESIONS] = "all"  # pairs Eq. 8's cohesion term pulls together beyond d̄: all (the paper) or adjacent (ring neighbours only)
-    attraction: Annotated[str, ATTRACTIONS] = "point"  # Eq. 6 toward p_a (point, the paper) or each vehicle's own slot around p_a (slots, polygon)
+    cohesion: Annotated[str, COHESIONS] = "auto"  # pairs Eq. 8's cohesion term pulls together beyond d̄: all (the paper), adjacent (ring neighbours only) or auto (the pairs whose distance in the regular N-gon at the smallest d_f is below d̄: all on the paper's scenarios)
+    attraction: Annotated[str, ATTRACTIONS] = "auto"  # Eq. 6 toward p_a (point, the paper), each vehicle's own slot around p_a (slots, polygon) or auto (point when the whole formation is within d̄, else slots)
     slot_turn: float = 0.0  # χ: slots turn by χ times the reference tangent's turn since t = 0 (0: fixed orientation, 1: with the curve)
 
 

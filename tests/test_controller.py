@@ -37,8 +37,11 @@ def ring_scenario(base, n):
     ang = -2 * math.pi * np.arange(n) / n  # clockwise, like Eq. 61
     c = np.array(base.reference.points[0])
     poses = tuple((float(c[0] + R * math.cos(a)), float(c[1] + R * math.sin(a)), 0.0) for a in ang)
+    # Eqs. 6 and 8 as printed (tests/reference_controller.py implements those), not the default ``auto``
+    # guidance, which is formation-aware for rings wider than d̄
     return dataclasses.replace(base, vehicles=dataclasses.replace(base.vehicles, poses=poses),
-                               uncertainty=dataclasses.replace(base.uncertainty, amplitude=(), kind=()))
+                               uncertainty=dataclasses.replace(base.uncertainty, amplitude=(), kind=()),
+                               apf=dataclasses.replace(base.apf, cohesion="all", attraction="point"))
 
 
 def nominal(scenario, variant="paper"):
@@ -150,13 +153,13 @@ def test_apf_time_derivative_matches_finite_differences(paper_scenario):
         p, pd = q[:, :2].copy(), qd[:, :2].copy()
         pa, pad = ctrl.reference(t)
         f, fd = np.zeros_like(p), np.zeros_like(p)
-        apf_guidance(p, pd, pa, pad, obst, APFGains.from_scenario(a), f, fd)
+        apf_guidance(p, pd, pa, pad, obst, APFGains.from_scenario(a, sc.n_vehicles, sc.spacing), f, fd)
         h = 1e-5
 
         def f_at(s):
             out, dummy = np.zeros_like(p), np.zeros_like(p)
             pa_s, pad_s = ctrl.reference(t + s)
-            apf_guidance(p + s * pd, pd, pa_s, pad_s, obst, APFGains.from_scenario(a), out, dummy)
+            apf_guidance(p + s * pd, pd, pa_s, pad_s, obst, APFGains.from_scenario(a, sc.n_vehicles, sc.spacing), out, dummy)
             return out
 
         fd_num = (8 * (f_at(h) - f_at(-h)) - (f_at(2 * h) - f_at(-2 * h))) / (12 * h)
@@ -233,7 +236,7 @@ def test_slot_targets_are_the_formation_around_p_a(paper_scenario):
 def test_held_repulsion_pushes_inside_the_bound_and_its_derivative_is_exact(paper_scenario):
     """``apf.repulsion_hold`` δ: inside d̲ + δ (and d̲_o + δ) the push keeps the magnitude it has at d̲ + δ,
     outside it is Eq. 8 as printed; ḟ against a central difference on both sides of d̲ + δ."""
-    a = APFGains.from_scenario(paper_scenario.apf)._replace(k_a=0.0, repulsion_hold=0.3)
+    a = APFGains.from_scenario(paper_scenario.apf, 4, paper_scenario.spacing)._replace(k_a=0.0, repulsion_hold=0.3)
     paper = a._replace(repulsion_hold=0.0)
     obst = np.array([[0.0, -30.0]])
     pushes = {}
@@ -272,9 +275,9 @@ def test_adjacent_cohesion_pulls_only_ring_neighbours(paper_scenario):
     """``apf.cohesion = "adjacent"``: Eq. 8's pull beyond d̄ acts on ring neighbours only, so a regular 12-ring of
     side 4 m (opposite pairs 15.5 m apart) is not pulled toward its centre; ḟ stays exact."""
     sc = ring_scenario(paper_scenario, 12)
-    allp = APFGains.from_scenario(sc.apf)._replace(k_a=0.0)
+    allp = APFGains.from_scenario(dataclasses.replace(sc.apf, cohesion="all"))._replace(k_a=0.0)
     adj = APFGains.from_scenario(dataclasses.replace(sc.apf, cohesion="adjacent"))._replace(k_a=0.0)
-    assert adj.cohesion == 1.0 and allp.cohesion == 0.0
+    assert adj.cohesion == 1.0 and allp.cohesion == math.inf
     p = sc.q0()[:, :2].copy()
     centre = p.mean(axis=0)
     none = np.zeros((0, 2))
@@ -324,7 +327,7 @@ def test_apf_repulsion_and_cohesion_signs(paper_scenario):
     for d, sign in [(3.0, +1), (7.0, -1), (1.5, 0)]:
         p = np.array([[d / 2, 0.0], [-d / 2, 0.0]])
         f, fd = np.zeros_like(p), np.zeros_like(p)
-        apf_guidance(p, np.zeros_like(p), pa, pa, np.zeros((0, 2)), APFGains.from_scenario(a)._replace(k_a=0.0),
+        apf_guidance(p, np.zeros_like(p), pa, pa, np.zeros((0, 2)), APFGains.from_scenario(a, 2, paper_scenario.spacing)._replace(k_a=0.0),
                      f, fd)
         assert np.sign(f[0, 0]) == sign and f[0, 0] == -f[1, 0]
 

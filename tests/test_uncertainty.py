@@ -276,7 +276,7 @@ def test_the_apf_derivative_accounts_for_the_obstacle_velocity():
     from icvs_mj.control.guidance import APFGains, apf_guidance
 
     s = load_scenario(PAPER)
-    apf = APFGains.from_scenario(s.apf)
+    apf = APFGains.from_scenario(s.apf, s.n_vehicles, s.spacing)
     rng = np.random.default_rng(2)
     p = np.array([[13.0, 19.5], [16.0, 20.0]]) + rng.normal(0, 0.2, (2, 2))
     pd = rng.normal(0, 1, (2, 2))

@@ -37,6 +37,7 @@ from icvs_mj.control.guidance import (
     FormationSlots,
     apf_guidance_to,
     desired_heading,
+    formation_guidance,
     formation_slots,
     formation_targets,
 )
@@ -565,11 +566,13 @@ class Controller:
             lateral_offset=float(heading_lateral_offset), heading_nullspace=bool(heading_lateral_offset > 0))
         spacing = SpacingProfile.from_scenario(scenario.spacing)
         df0 = reference_distance(0.0, spacing)[0]
-        slots = formation_slots(scenario.apf.attraction, scenario.q0(), df0)
+        # apf.attraction / apf.cohesion = auto resolve here, from the swarm size and the spacing profile
+        self.attraction, _ = formation_guidance(scenario.apf, self.n, scenario.spacing)
+        slots = formation_slots(self.attraction, scenario.q0(), df0)
         formation = FormationSlots(attraction_heading(0.0, self.reference.table)[0], df0,
                                    float(scenario.apf.slot_turn))
         self.law = ControlLaw.build(gains, ReducedModel.of(scenario.nominal_vehicle, scenario.model.variant),
-                              APFGains.from_scenario(scenario.apf), spacing,
+                              APFGains.from_scenario(scenario.apf, self.n, scenario.spacing), spacing,
                               self.reference.table, np.ascontiguousarray(scenario.obstacle_centers()), traction,
                               slots, formation)
         self.work = np.zeros(work_size(self.n))  # the buffer behind a ControlWork (see work_views)

@@ -11,14 +11,17 @@ with the scalar gains of Eq. 8 (``[s]_+ = max(s, 0)``, Eq. 7)
 
 The sum runs over every pair, so on a ring wider than d̄ (N ≥ 6 at d_f = 4: the opposite pairs are
 farther than 6 m) the cohesion term pulls every vehicle toward the ring's centre (about 20 m/s of f at the
-start of a 12-ring); ``apf.cohesion = "adjacent"`` (a named deviation) keeps it for ring neighbours only.
+start of a 12-ring); ``apf.cohesion = "adjacent"`` (a named deviation) keeps it for ring neighbours only, and
+``auto`` (the default) for the pairs the formation keeps within d̄ — every pair, i.e. Eq. 8 as printed, on the
+paper's scenarios (``formation_guidance``).
 
 Inside the lower bound (d ≤ d̲) the bracket is negative and the repulsion is zero, as printed
 (``apf.repulsion_hold`` δ > 0, a named deviation, holds the push inside d̲ + δ instead: ``held_gain``).  f depends
 on every position and on p_a(t), so ḟ_i = Σ_j (∂f_i/∂p_j) ṗ_j + (∂f_i/∂p_a) ṗ_a; for a pair term
 d/dt[g(d) Δp] = g'(d) ḋ Δp + g(d) Δṗ with ḋ = (Δp·Δṗ)/d.
 
-``apf.attraction`` (a named deviation; ``point`` is the paper) replaces p_a in Eq. 6 by a target of each
+``apf.attraction`` (``point`` is the paper; ``auto``, the default, is ``point`` when the whole formation is
+within d̄ and ``slots`` otherwise: ``formation_guidance``) replaces p_a in Eq. 6 by a target of each
 vehicle's own, its slot p_i* = p_a + σ R(ψ_ref - ψ_ref(0)) s_i: s_i the vehicle's offset in a formation shape
 (``slots``: its start offset from the swarm's centroid; ``polygon``: its vertex of the regular N-gon of
 adjacent distance d_f(0)), turned by Δψ = χ (ψ_ref - ψ_ref(0)) with the reference curve's tangent ψ_ref at p_a
@@ -56,15 +59,55 @@ class APFGains(NamedTuple):
     do_max: float  # d̄_o, obstacle activation radius
     repulsion_hold: float  # δ, m: inside lo + δ the repulsion keeps its magnitude there (``held_gain``); 0 = the paper
     feedforward: float  # φ: f^a = φ ṗ_a + k_a (target - p); 0 = the paper (Eq. 6)
-    cohesion: float  # code of ``apf.cohesion`` (icvs_mj.registry.COHESIONS): 0 every pair (the paper), 1 ring neighbours
+    cohesion: float  # the largest ring separation Eq. 8's cohesion acts on (``apf.cohesion``): inf every pair (the paper), 1 ring neighbours
 
     @classmethod
-    def from_scenario(cls, apf) -> APFGains:
-        """From a scenario's ``[apf]`` section."""
+    def from_scenario(cls, apf, n: int | None = None, spacing=None) -> APFGains:
+        """From a scenario's ``[apf]`` section; ``apf.cohesion = "auto"`` needs the swarm size ``n`` and the
+        ``[spacing]`` section (``formation_guidance``)."""
         from icvs_mj.registry import COHESIONS
 
-        return cls(*(float(COHESIONS[apf.cohesion] if name == "cohesion" else getattr(apf, name))
-                     for name in cls._fields))
+        reach = formation_guidance(apf, n, spacing)[1] if apf.cohesion == "auto" else float(COHESIONS[apf.cohesion])
+        return cls(*(reach if name == "cohesion" else float(getattr(apf, name)) for name in cls._fields))
+
+
+def formation_distances(n: int, df: float) -> np.ndarray:
+    """The distances of the regular N-gon of adjacent distance ``df`` by ring separation k = 1 … ⌊N/2⌋:
+    the chord df sin(πk/N)/sin(π/N)."""
+    if n < 2:
+        return np.zeros(0)
+    k = np.arange(1, n // 2 + 1)
+    return df * np.sin(np.pi * k / n) / math.sin(math.pi / n)
+
+
+def formation_guidance(apf, n: int | None, spacing) -> tuple[str, float]:
+    """The attraction (``point``, ``slots`` or ``polygon``) and the cohesion reach (the largest ring
+    separation Eq. 8's cohesion acts on; inf = every pair) that ``apf.attraction`` and ``apf.cohesion`` select.
+
+    ``auto`` (docs/paper-readings.md, section 4.4): the formation is the regular N-gon at the smallest d_f
+    of the spacing profile (``spacing.smallest_reference_distance``).  The cohesion acts on the pairs whose
+    formation distance is below d̄; a pair the formation keeps beyond d̄ at every instant would be pulled
+    against the formation all the time.  When that leaves every pair (the whole formation within d̄: the
+    paper's 4-vehicle runs, including the time-varying ones, and N = 3), the reach is inf and the attraction
+    is Eq. 6's point: Eqs. 6 and 8 exactly.  Otherwise the attraction is ``slots``: one point cannot be the
+    equilibrium of vehicles that Eq. 8 does not hold apart (it repels only below d̄)."""
+    from icvs_mj.registry import ATTRACTIONS, COHESIONS
+
+    ATTRACTIONS[apf.attraction]  # an unknown name fails here, with a did-you-mean
+    reach = COHESIONS[apf.cohesion]
+    compact = None
+    if apf.cohesion == "auto" or apf.attraction == "auto":
+        if n is None or spacing is None:
+            raise ValueError("apf 'auto' needs the swarm size and the spacing profile")
+        from icvs_mj.control.spacing import smallest_reference_distance
+
+        chords = formation_distances(n, smallest_reference_distance(spacing))
+        inside = int(np.count_nonzero(chords < apf.d_max))  # the chords grow with k up to ⌊N/2⌋
+        compact = inside == chords.size
+        if apf.cohesion == "auto":
+            reach = math.inf if compact else float(inside)
+    attraction = apf.attraction if apf.attraction != "auto" else ("point" if compact else "slots")
+    return attraction, float(reach)
 
 
 
@@ -193,9 +236,12 @@ def apf_guidance_to(p: np.ndarray, pd: np.ndarray, tgt: np.ndarray, tgtd: np.nda
             dvy = pd[i, 1] - pd[j, 1]
             d = math.sqrt(dx * dx + dy * dy)
             g1, dg1 = held_gain(d, k_v, d_min, d_max, hold)
-            if cohesion == 0.0 or j == i + 1 or (i == 0 and j == n - 1):
+            sep = j - i
+            if n - sep < sep:
+                sep = n - sep
+            if sep <= cohesion:  # the ring separation the cohesion reaches (inf: every pair, the paper)
                 g2, dg2 = cohesion_gain(d, k_v_bar, d_max)
-            else:  # apf.cohesion = adjacent: no pull between vehicles that are not ring neighbours
+            else:  # apf.cohesion = adjacent / auto: no pull between vehicles the formation keeps beyond d̄
                 g2, dg2 = 0.0, 0.0
             g = g1 + g2
             if g == 0.0 and dg1 + dg2 == 0.0:

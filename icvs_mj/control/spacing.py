@@ -43,3 +43,21 @@ def reference_distance(t: float, sp: SpacingProfile):
         e = math.exp(-sp.rate * t)
         return sp.value + sp.amplitude * e, -sp.amplitude * sp.rate * e, sp.amplitude * sp.rate * sp.rate * e
     return sp.value, 0.0, 0.0
+
+
+def smallest_reference_distance(spacing) -> float:
+    """inf over t ≥ 0 of d_f(t) for a scenario's ``[spacing]`` section (the formation at its most compact):
+    constant: value; cosine: value - |amplitude| (value + amplitude when frequency = 0); exponential:
+    min(value + amplitude, value) for rate > 0 (the limit), value + amplitude for rate = 0, and -inf for a
+    negative rate with a negative amplitude (d_f decreases without bound)."""
+    v, a = float(spacing.value), float(spacing.amplitude)
+    kind = SPACING_PROFILES[spacing.profile]
+    if kind == 1:
+        return v - abs(a) if spacing.frequency != 0.0 else v + a
+    if kind == 2:
+        if spacing.rate > 0.0:
+            return min(v + a, v)
+        if spacing.rate == 0.0 or a >= 0.0:
+            return v + a
+        return -math.inf
+    return v
