@@ -78,26 +78,35 @@ def _safety(result, s):
     return (result.meta["completed"], float(pair_distances(q).min()), float(d_adj.min()), float(d_adj.max()))
 
 
-# the horizon passes the first obstacle (x = 15 m): p_a reaches it at about 9 s
-RING_HORIZON = 14.0
+# the horizon passes the first obstacle (x = 15 m) with every vehicle: measured (LQR) 14.2 s for the 3-ring,
+# 15.7, 17.7 and 20.0 s for the 5-, 8- and 12-rings (the wider the ring, the farther back its start)
+RING_HORIZON = 21.0
 
 
 def formation_options(s):
-    """The named options that make the rings of N ≥ 6 hold on MuJoCo (docs/mujoco-vehicle.md, section 7.3):
-    each vehicle attracted to its own slot, Eq. 8's cohesion on ring neighbours only, the repulsion held
-    inside d̲ + 0.3 m, and demand shaping at ρ = 0.8."""
+    """The named options measured before the ``auto`` default (docs/mujoco-vehicle.md, section 7.3): each
+    vehicle attracted to its own slot, Eq. 8's cohesion on ring neighbours only, the repulsion held inside
+    d̲ + 0.3 m, and demand shaping at ρ = 0.8."""
     return dataclasses.replace(
         s, apf=dataclasses.replace(s.apf, attraction="slots", cohesion="adjacent", repulsion_hold=0.3),
         mujoco=dataclasses.replace(s.mujoco, traction_utilisation=0.8))
 
 
-# N = 8 and 12 run on the ``clear`` obstacles: the paper's curve passes 6 m from each obstacle centre, which
-# leaves no room for a ring of circumradius ≥ 4 m (N ≥ 6) outside d̲_o = 4 m (docs/family.md: with these
-# options rings of N ≥ 6 touch an obstacle on the paper's course at 14-51 s)
+def paper_guidance(s):
+    """Eqs. 6 and 8 as printed, whatever the swarm: one attraction point, the cohesion over every pair."""
+    return dataclasses.replace(s, apf=dataclasses.replace(s.apf, attraction="point", cohesion="all"))
+
+
+# The defaults (apf.attraction = apf.cohesion = "auto"; no other option).  N = 5, 8 and 12 run on the ``clear``
+# obstacles: the paper's curve passes 4.55-5.95 m from the obstacle centres, which leaves no room for these rings
+# outside d̲_o = 4 m; with the defaults ARC's 5-ring there collides at 27.6 s, after this horizon, and the rings
+# of N ≥ 6 within 8-48 s (docs/family.md) — a test that passes just before a measured failure would prove nothing
 @pytest.mark.parametrize("controller", ["arc", "lqr"])
-@pytest.mark.parametrize("n,obstacles", [(3, "paper"), (5, "paper"), (8, "clear"), (12, "clear")])
+@pytest.mark.parametrize("n,obstacles", [(3, "paper"), (5, "clear"), (8, "clear"), (12, "clear")])
 def test_mujoco_ring_family_keeps_every_pair_apart(n, obstacles, controller):
-    s = formation_options(family_scenario(Member(n, obstacles=obstacles), horizon=RING_HORIZON))
+    s = family_scenario(Member(n, obstacles=obstacles), horizon=RING_HORIZON)
+    assert s.apf.attraction == "auto" and s.apf.cohesion == "auto" and s.apf.repulsion_hold == 0.0
+    assert s.mujoco.traction_utilisation == 0.0
     r = simulate(s, "mujoco", controller)
     completed, pair_min, adj_min, adj_max = _safety(r, s)
     assert completed, [e.message for e in r.events]
@@ -105,13 +114,15 @@ def test_mujoco_ring_family_keeps_every_pair_apart(n, obstacles, controller):
     assert pair_min > 2 * s.vehicle.envelope_radius
     assert s.apf.d_min < adj_min and adj_max < s.apf.d_max
     assert float(np.nanmin(r.arrays["d_obs"])) > s.apf.do_min
+    # the first obstacle is behind the swarm: every vehicle's x beyond its centre
+    assert float(r.arrays["q"][-1, :, 0].min()) > s.obstacles[0].center[0]
 
 
 @pytest.mark.xfail(strict=True, reason="measured limit (issue 11): with the paper's guidance (one attraction point, "
                                        "Eq. 8's cohesion over every pair) an 8-ring is pulled toward its centre "
-                                       "and two non-adjacent vehicles meet (5.3 s); formation_options() holds it")
+                                       "and two non-adjacent vehicles meet (5.3 s); the auto default holds it")
 def test_mujoco_ring_of_8_with_the_paper_guidance_fails():
-    s = family_scenario(Member(8, obstacles="clear"), horizon=RING_HORIZON)
+    s = paper_guidance(family_scenario(Member(8, obstacles="clear"), horizon=RING_HORIZON))
     r = simulate(s, "mujoco", "arc")
     completed, pair_min, adj_min, adj_max = _safety(r, s)
     assert completed and pair_min > 2 * s.vehicle.envelope_radius and s.apf.d_min < adj_min and adj_max < s.apf.d_max
@@ -141,14 +152,71 @@ def test_low_friction_commands_stay_inside_the_friction_circle_and_wheels_roll()
     assert worst <= 1.0 + 1e-6
 
 
-@pytest.mark.parametrize("formation", [False, True])
+@pytest.mark.parametrize("guidance", ["paper", "default"])
 @pytest.mark.parametrize("n", [3, 5, 8, 12])
-def test_analytic_plant_completes_the_family(n, formation):
+def test_analytic_plant_completes_the_family(n, guidance):
     s = family_scenario(Member(n, disturbance=2.0), horizon=6.0)
-    if formation:
-        s = formation_options(s)
+    if guidance == "paper":
+        s = paper_guidance(s)
     r = simulate(s, "analytic", "arc")
     assert r.meta["completed"], [e.message for e in r.events]
-    if formation:  # the same options keep every pair apart on the reduced model too
+    if guidance == "default":  # the auto guidance keeps every pair apart on the reduced model too
         completed, pair_min, adj_min, adj_max = _safety(r, s)
         assert pair_min > s.apf.d_min and s.apf.d_min < adj_min and adj_max < s.apf.d_max
+
+
+@pytest.mark.parametrize("name,expected", [("paper", ("point", math.inf)), ("three_vehicles", ("point", math.inf)),
+                                           ("cosine", ("point", math.inf)), ("exponential", ("point", math.inf)),
+                                           ("six_vehicles", ("slots", 1.0))])
+def test_auto_guidance_is_the_paper_where_the_formation_is_within_d_max(name, expected):
+    """``auto`` resolves to Eqs. 6 and 8 as printed on the paper's scenarios (every distance of the regular N-gon
+    at the smallest d_f below d̄: 4 m and 5.66 m; 2.5/3.54 m and 3/4.24 m for the time-varying profiles) and the
+    controller's command is then bit for bit the explicit paper guidance's; the regular hexagon of 4 m (6.93 m
+    and 8 m across) is not within d̄ = 6 m, so six_vehicles gets slots and the ring-neighbour cohesion."""
+    from conftest import SCENARIOS
+
+    from icvs_mj.control.controller import Controller
+    from icvs_mj.control.guidance import formation_guidance
+    from icvs_mj.scenario import load_scenario
+
+    s = load_scenario(SCENARIOS / f"{name}.toml")
+    assert (s.apf.attraction, s.apf.cohesion) == ("auto", "auto")
+    assert formation_guidance(s.apf, s.n_vehicles, s.spacing) == expected
+    if expected[0] != "point":
+        return
+    auto, paper = Controller(s, "arc"), Controller(paper_guidance(s), "arc")
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        t = rng.uniform(0, 60)
+        q = s.q0() + np.c_[rng.normal(0, 0.1, (s.n_vehicles, 2)), rng.normal(0, 0.5, s.n_vehicles)]
+        qd = rng.normal(0, 0.8, q.shape)
+        alpha = rng.uniform(1, 5, s.n_vehicles)
+        np.testing.assert_array_equal(auto(t, q, qd, alpha).tau, paper(t, q, qd, alpha).tau)
+
+
+def test_auto_cohesion_reaches_the_ring_separations_inside_d_max():
+    """With d̄ = 8 m an 8-ring of 4 m has chords 4, 7.39, 9.66, 10.45 m: ``auto`` keeps Eq. 8's cohesion for ring
+    separations 1 and 2 only, and the field is the brute-force sum of Eq. 8 over exactly those pairs."""
+    from icvs_mj.control.guidance import APFGains, apf_guidance, cohesion_gain, lower_bound_gain
+
+    s = family_scenario(Member(8, obstacles="none"), horizon=1.0)
+    apf = dataclasses.replace(s.apf, d_max=8.0)
+    gains = APFGains.from_scenario(apf, 8, s.spacing)._replace(k_a=0.0)
+    assert gains.cohesion == 2.0
+    rng = np.random.default_rng(7)
+    c = s.q0()[:, :2].mean(axis=0)
+    p = c + 1.6 * (s.q0()[:, :2] - c) + rng.normal(0, 0.3, (8, 2))  # stretched: most pairs beyond d̄
+    f, fd = np.zeros_like(p), np.zeros_like(p)
+    apf_guidance(p, np.zeros_like(p), np.zeros(2), np.zeros(2), np.zeros((0, 2)), gains, f, fd)
+    expected = np.zeros_like(p)
+    for i in range(8):
+        for j in range(8):
+            if i == j:
+                continue
+            d = float(np.linalg.norm(p[i] - p[j]))
+            g = lower_bound_gain(d, apf.k_v, apf.d_min, apf.d_max)[0]
+            if min(abs(i - j), 8 - abs(i - j)) <= 2:
+                g += cohesion_gain(d, apf.k_v_bar, apf.d_max)[0]
+            expected[i] += g * (p[i] - p[j])
+    np.testing.assert_allclose(f, expected, rtol=1e-12, atol=1e-12)
+    assert np.abs(f).max() > 0.1  # the cohesion does act

@@ -84,7 +84,7 @@ def formation_guidance(apf, n: int | None, spacing) -> tuple[str, float]:
     """The attraction (``point``, ``slots`` or ``polygon``) and the cohesion reach (the largest ring
     separation Eq. 8's cohesion acts on; inf = every pair) that ``apf.attraction`` and ``apf.cohesion`` select.
 
-    ``auto`` (docs/paper-readings.md, section 4.4): the formation is the regular N-gon at the smallest d_f
+    ``auto`` (docs/paper-readings.md, section 4.3): the formation is the regular N-gon at the smallest d_f
     of the spacing profile (``spacing.smallest_reference_distance``).  The cohesion acts on the pairs whose
     formation distance is below d̄; a pair the formation keeps beyond d̄ at every instant would be pulled
     against the formation all the time.  When that leaves every pair (the whole formation within d̄: the

@@ -10,8 +10,8 @@ A family member is the paper scenario with
   line y = 15 towards the curve, alternating up and down as the curve does), ``"clear"`` (each obstacle moved
   away from the curve, in 0.25 m steps, until the curve keeps the ring's circumradius + d̲_o +
   ``OBSTACLE_START_MARGIN`` from its centre: a course with room for the formation, which the paper's does
-  not have for N ≥ 4 — it passes 6 m from each obstacle centre, the 4-ring's circumradius is 2.83 m and
-  d̲_o = 4 m) or ``"none"``;
+  not have for N ≥ 3 — it passes 5.23, 5.95 and 4.55 m from the obstacle centres, the 3-ring's circumradius
+  is 2.31 m and d̲_o = 4 m; ``formation_room``) or ``"none"``;
 * ``disturbance``: Table 2's amplitudes times this factor, vehicle k taking row k mod 4 (0 = none);
 * ``mass_variation``: Eq. 69's amplitude for mass and inertia (the paper: 0.06);
 * ``friction``: the MuJoCo floor's sliding friction μ.
@@ -60,6 +60,26 @@ def ring_radius(base: Scenario, n: int) -> float:
     return base.spacing.value / (2.0 * math.sin(math.pi / n))
 
 
+def _curve(base: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """The reference quartic's coefficients and 2000 points on it (x from the first to the last point)."""
+    pts = np.asarray(base.reference.points, dtype=float)
+    coeffs = np.polyfit(pts[:, 0], pts[:, 1], len(pts) - 1)
+    xs = np.linspace(pts[0, 0], pts[-1, 0], 2000)
+    return coeffs, np.c_[xs, np.polyval(coeffs, xs)]
+
+
+def formation_room(s: Scenario) -> float | None:
+    """The room the course leaves a formation that rides on the curve: min over obstacles of (the curve's
+    distance to the obstacle centre) - (the ring's circumradius at d_f = spacing.value) - d̲_o, m; None without
+    obstacles.  Negative: the regular ring centred on p_a reaches into an obstacle's safety distance as it
+    passes, so the swarm has to leave the curve or deform (the paper's own 4-vehicle course: -0.83 m)."""
+    if not s.obstacles:
+        return None
+    _, curve = _curve(s)
+    gap = min(float(np.hypot(curve[:, 0] - o.center[0], curve[:, 1] - o.center[1]).min()) for o in s.obstacles)
+    return gap - ring_radius(s, s.n_vehicles) - s.apf.do_min
+
+
 def _obstacles(base: Scenario, layout: str, n: int = 4) -> tuple[Obstacle, ...]:
     if layout not in OBSTACLE_LAYOUTS:
         raise ValueError(f"obstacles: {layout!r} is none of {OBSTACLE_LAYOUTS}")
@@ -67,10 +87,7 @@ def _obstacles(base: Scenario, layout: str, n: int = 4) -> tuple[Obstacle, ...]:
         return ()
     if layout == "paper":
         return base.obstacles
-    pts = np.asarray(base.reference.points, dtype=float)
-    coeffs = np.polyfit(pts[:, 0], pts[:, 1], len(pts) - 1)
-    xs = np.linspace(pts[0, 0], pts[-1, 0], 2000)
-    curve = np.c_[xs, np.polyval(coeffs, xs)]
+    coeffs, curve = _curve(base)
     room = ring_radius(base, n) + base.apf.do_min + OBSTACLE_START_MARGIN
     out = []
     for o in base.obstacles:
@@ -151,6 +168,7 @@ def family_row(member: Member, plant: str, controller: str, horizon: float | Non
         result = simulate(s, plant, controller)
     except Exception as exc:  # a solver failure is a row, not a crash of the table
         return {"member": member, "plant": plant, "controller": controller, "completed": False,
+                "room": formation_room(s),
                 "stop": f"{type(exc).__name__}: {exc}"[:60], "wall_s": time.perf_counter() - t0}
     m = compute_metrics(result, s)
     q = result.arrays["q"]
@@ -160,7 +178,7 @@ def family_row(member: Member, plant: str, controller: str, horizon: float | Non
            "min_pair": float(pairs.min()) if pairs.size else None, "adj_min": m["adjacent_distance_min"],
            "adj_max": m["adjacent_distance_max"], "slip_p99": m.get("wheel_slip_p99"),
            "W_beta": m["W_beta_mean"], "W_beta_ctrl": m.get("W_beta_ctrl_mean"),
-           "course": m["course_completed"], "wall_s": time.perf_counter() - t0,
+           "course": m["course_completed"], "room": formation_room(s), "wall_s": time.perf_counter() - t0,
            "events": [e.kind for e in result.events]}
     held = (m["completed"] and (row["min_obstacle"] is None or row["min_obstacle"] > s.apf.do_min)
             and row["min_pair"] > 2 * s.vehicle.envelope_radius
@@ -188,7 +206,7 @@ def _n(v, fmt="{:.2f}") -> str:
 
 
 HEADER = (f"{'N':>3} {'dist':>4} {'mv':>5} {'mu':>4} {'obst':>5} {'plant':>8} {'ctrl':>4} {'done':>4} {'held':>4} {'course':>6} "
-          f"{'t_end':>5} {'min_obst':>8} {'min_pair':>8} {'adjacent':>11} {'slip_p99':>8} {'W_b(72)':>8} "
+          f"{'t_end':>5} {'room':>6} {'min_obst':>8} {'min_pair':>8} {'adjacent':>11} {'slip_p99':>8} {'W_b(72)':>8} "
           f"{'W_b(ctl)':>8} {'wall':>5}  stop")
 
 
@@ -198,7 +216,7 @@ def format_row(r: dict[str, Any]) -> str:
     return (f"{m.n:>3} {m.disturbance:>4g} {m.mass_variation:>5g} {m.friction:>4g} {m.obstacles:>5} {r['plant']:>8} "
             f"{r['controller']:>4} {'yes' if r['completed'] else 'no':>4} {'yes' if r.get('held') else 'no':>4} "
             f"{'yes' if r.get('course') else 'no':>6} "
-            f"{_n(r.get('t_end'), '{:.1f}'):>5} {_n(r.get('min_obstacle')):>8} {_n(r.get('min_pair')):>8} {adj:>11} "
+            f"{_n(r.get('t_end'), '{:.1f}'):>5} {_n(r.get('room')):>6} {_n(r.get('min_obstacle')):>8} {_n(r.get('min_pair')):>8} {adj:>11} "
             f"{_n(r.get('slip_p99'), '{:.4f}'):>8} {_n(r.get('W_beta'), '{:.3f}'):>8} "
             f"{_n(r.get('W_beta_ctrl'), '{:.3f}'):>8} {r['wall_s']:>5.1f}  {r.get('stop', '')}")
 
@@ -206,9 +224,9 @@ def format_row(r: dict[str, Any]) -> str:
 def format_family_table(rows: Sequence[dict[str, Any]]) -> str:
     """The family table: one line per run (``held``: completed with every obstacle centre distance > d̲_o, every
     pair apart (> 2 R_v) and every adjacent distance inside (d̲, d̄) at every sample; ``course``: the swarm
-    reached the end of the curve, ``metrics.course_completed``)."""
+    reached the end of the curve, ``metrics.course_completed``; ``room``: ``formation_room``)."""
     return "\n".join([HEADER] + [format_row(r) for r in rows])
 
 
-__all__ = ["Member", "members", "family_scenario", "ring_poses", "family_row", "run_family", "format_family_table",
+__all__ = ["Member", "members", "family_scenario", "ring_poses", "formation_room", "family_row", "run_family", "format_family_table",
            "OBSTACLE_LAYOUTS"]
