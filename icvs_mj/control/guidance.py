@@ -9,9 +9,9 @@ with the scalar gains of Eq. 8 (``[s]_+ = max(s, 0)``, Eq. 7)
     g_v(d) = k̲^v/(d (d - d̲)²) [1/(d - d̲) - 1/(d̄ - d̲)]_+  -  (k̄^v/d) [d - d̄]_+
     g_o(d) = k^o/(d (d - d̲_o)²) [1/(d - d̲_o) - 1/(d̄_o - d̲_o)]_+ .
 
-The sum runs over every pair, so on a ring wider than d̄ (N ≥ 6 at d_f = 4: the opposite pairs are
-farther than 6 m) the cohesion term pulls every vehicle toward the ring's centre (about 20 m/s of f at the
-start of a 12-ring); ``apf.cohesion = "adjacent"`` (a named deviation) keeps it for ring neighbours only, and
+The sum runs over every pair, so on a ring wider than d̄ (N ≥ 5 at d_f = 4: the regular pentagon's diagonals
+are 6.47 m, the hexagon's opposite pairs 8 m) the cohesion term pulls every vehicle toward the ring's centre
+(about 20 m/s of f at the start of a 12-ring); ``apf.cohesion = "adjacent"`` (a named deviation) keeps it for ring neighbours only, and
 ``auto`` (the default) for the pairs the formation keeps within d̄ — every pair, i.e. Eq. 8 as printed, on the
 paper's scenarios (``formation_guidance``).
 
