@@ -15,7 +15,7 @@ Everything is measured in one process (except the numba compile, which needs a f
                            plant does first (untimed); ``mujoco_overhead_ratio`` = closed loop / bare physics
 ``analytic_run_s``         ``meta['integration_wall_time_s']`` of the paper run on the analytic plant at the
                            paper's tolerances, with ``analytic_nfev`` right-hand-side evaluations
-``realtime_factor``        {N: simulated s per wall s of the MuJoCo closed loop} for the N = 4 and N = 32 rings
+``realtime_factor``        {N: simulated s per wall s of the MuJoCo closed loop} for ``formation_ring`` N = 4, 32
                            (simulated = ``t_end``: a ring run that stops early is timed up to its stop, see
                            ``details.realtime_factor``)
 ``recording_s``            writing the paper MuJoCo run's ``run.rrd`` (temp dir), beside ``run_wall_s`` (that
@@ -24,10 +24,11 @@ Everything is measured in one process (except the numba compile, which needs a f
 ``mujoco_runs_per_core_hour``  3600 / the paper MuJoCo run's ``plant.run`` wall time (``run_wall_s``) scaled to
                            a 60 s run (``details.mujoco_runs_per_core_hour``): one run uses one core
 ``analytic_run_s_n16``     ``meta['integration_wall_time_s']`` of 16 vehicles on the analytic plant for 60 s at
-                           the paper's tolerances (``ring_scenario(paper, 16)``, which completes)
+                           the paper's tolerances on ``formation_ring(16)``; ``analytic_run_s_n16_paper_guidance``
+                           the same on ``ring_scenario(paper, 16)`` under the paper's Eqs. 6 and 8 (full bench)
 ``scaling``                {N: {``controller_us``, ``mujoco_wall_per_sim_s``, ``analytic_wall_per_sim_s``, and
                            each plant's ``t_end_s``, ``completed``, ``stopped_by``}} for N = 4, 8, 16, 32 on
-                           ``ring_scenario(paper, N)`` over ``SCALING_HORIZONS`` (one run per plant and N; a
+                           ``formation_ring(N)`` over ``SCALING_HORIZONS`` (one run per plant and N; a
                            run that stops early is timed up to its stop and says so)
 ``numba_compile_s``        first ``compute_into`` call in a fresh interpreter with an empty numba cache (true
                            compile of the controller kernel); ``numba_first_call_s`` the same with the on-disk
@@ -68,10 +69,8 @@ QUICK_CONTROLLER_SIZES = (4, 8)
 REALTIME_SIZES = (4, 32)
 SCALING_SIZES = (4, 8, 16, 32)
 QUICK_SCALING_SIZES = (4, 8)
-#: horizons (s) of the scaling table, per plant: the N = 32 ring collapses on MuJoCo at 7.4 s and reaches the
-#: analytic barrier at 1.4 s (issue 11), so the table times the first seconds, which every size completes on
-#: MuJoCo
-SCALING_HORIZONS = {"mujoco": 5.0, "analytic": 1.0}
+#: horizons (s) of the scaling table, per plant: the whole course of ``formation_ring`` (which completes)
+SCALING_HORIZONS = {"mujoco": 60.0, "analytic": 60.0}
 QUICK_SCALING_HORIZONS = {"mujoco": 0.5, "analytic": 0.5}
 N16_HORIZON = {False: 60.0, True: 2.0}
 PAPER_HORIZON = 60.0
@@ -123,6 +122,17 @@ def ring_scenario(base: Scenario, n: int) -> Scenario:
         obstacles=obstacles,
         uncertainty=dataclasses.replace(base.uncertainty, amplitude=(), kind=()))
     return scenario_from_dict(scenario_to_dict(s), f"<ring_scenario({base.name!r}, {n})>")
+
+
+def formation_ring(n: int, horizon: float = PAPER_HORIZON) -> Scenario:
+    """N vehicles on a ring on the family's ``clear`` course (``icvs_mj.studies.family``: Table 2
+    disturbances ×1, mass variation 0.06) with the default (``auto``) guidance: the bench's course that
+    completes for every N on both plants (docs/family.md).  The paper's own obstacles leave no room for
+    rings of N >= 6, and ``ring_scenario`` (the paper's course without its obstacles) times a ring folding
+    under the paper's guidance, not a run."""
+    from icvs_mj.studies.family import Member, family_scenario
+
+    return family_scenario(Member(n, obstacles="clear"), horizon=horizon)
 
 
 def with_horizon(s: Scenario, horizon: float) -> Scenario:
@@ -398,7 +408,7 @@ def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | No
     for n in REALTIME_SIZES:
         h = horizons["realtime"][n]
         say(f"MuJoCo real-time factor, ring N = {n}, {h:g} s x {repeat}")
-        plant = MuJoCoPlant(with_horizon(ring_scenario(paper, n), h))
+        plant = MuJoCoPlant(formation_ring(n, h))
         rtf, walls = [], []
         for _ in range(repeat):
             r = plant.run(plant.make_controller())
@@ -410,24 +420,30 @@ def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | No
             "horizon_s": h, "t_end_s": float(r.meta["t_end"]), "completed": bool(r.meta["completed"]),
             "stopped_by": _stop_event(r), "loop_wall_s": _median(walls), "physics_steps": steps_n,
             "us_per_step": _median(walls) / max(1, steps_n) * 1e6, "obstacles": len(plant.scenario.obstacles),
-            "scenario": "ring_scenario(paper, N)"}
+            "scenario": "formation_ring(N)"}
         del plant, r
 
-    # 6. 16 vehicles on the analytic plant for 60 s
+    # 6. 16 vehicles on the analytic plant for 60 s: on the course that completes, and (once, the full bench
+    # only) under the paper's guidance, whose folding ring needs sub-millisecond solver steps
     h16 = N16_HORIZON[quick]
-    say(f"analytic plant, ring N = 16, {h16:g} s x {repeat}")
-    plant16 = AnalyticPlant(with_horizon(ring_scenario(paper, 16), h16))
-    _warm_up_plant(AnalyticPlant, plant16.scenario)
-    w16, r16 = [], None
-    for _ in range(repeat):
-        r16 = plant16.run(plant16.make_controller())
-        w16.append(float(r16.meta["integration_wall_time_s"]))
-    res["analytic_run_s_n16"], res["analytic_run_s_n16_spread"] = _median(w16), _spread(w16)
-    details["analytic_run_n16"] = {"horizon_s": h16, "t_end_s": float(r16.meta["t_end"]),
-                                   "completed": bool(r16.meta["completed"]), "stopped_by": _stop_event(r16),
-                                   "nfev": int(r16.meta["nfev"]), "scenario": "ring_scenario(paper, 16)",
-                                   "us_per_rhs": _median(w16) / max(1, int(r16.meta["nfev"])) * 1e6}
-    del plant16, r16
+    cases16 = [("analytic_run_s_n16", "formation_ring(16)", formation_ring(16, h16), repeat)]
+    if not quick:
+        cases16.append(("analytic_run_s_n16_paper_guidance", "ring_scenario(paper, 16)",
+                        with_horizon(ring_scenario(paper, 16), h16), 1))
+    for key, label, scen16, reps in cases16:
+        say(f"analytic plant, {label}, {h16:g} s x {reps}")
+        plant16 = AnalyticPlant(scen16)
+        _warm_up_plant(AnalyticPlant, plant16.scenario)
+        w16, r16 = [], None
+        for _ in range(reps):
+            r16 = plant16.run(plant16.make_controller())
+            w16.append(float(r16.meta["integration_wall_time_s"]))
+        res[key], res[f"{key}_spread"] = _median(w16), _spread(w16)
+        details[key.replace("_s_", "_")] = {
+            "horizon_s": h16, "t_end_s": float(r16.meta["t_end"]), "completed": bool(r16.meta["completed"]),
+            "stopped_by": _stop_event(r16), "nfev": int(r16.meta["nfev"]), "scenario": label,
+            "us_per_rhs": _median(w16) / max(1, int(r16.meta["nfev"])) * 1e6}
+        del plant16, r16
 
     # 7. runs per core-hour: the paper MuJoCo run's own wall time, per 60 s of simulated time
     h = horizons["mujoco"]
@@ -436,12 +452,12 @@ def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | No
                                             "what": "3600 / (plant.run wall time x 60 s / horizon): one run on one "
                                                     "core, setup and settling included"}
 
-    # 8. scaling with N on the rings
+    # 8. scaling with N on the course that completes
     sc_h = QUICK_SCALING_HORIZONS if quick else SCALING_HORIZONS
     sc_sizes = QUICK_SCALING_SIZES if quick else SCALING_SIZES
     res["scaling"] = {}
     for n in sc_sizes:
-        ring = ring_scenario(paper, n)
+        ring = formation_ring(n)
         row: dict[str, Any] = {}
         us = res["controller_us"].get(str(n))
         row["controller_us"] = us if us is not None else _median(time_controller(ring, calls, 1))
@@ -542,12 +558,15 @@ def format_table(result: dict[str, Any]) -> str:
     if result.get("mujoco_runs_per_core_hour") is not None:
         row("MuJoCo paper runs per core-hour", f"{_num(result['mujoco_runs_per_core_hour'])}", "")
     if result.get("analytic_run_s_n16") is not None:
-        d16 = det.get("analytic_run_n16", {})
-        row(f"analytic plant, ring N = 16, {_num(d16.get('horizon_s'))} s", f"{_num(result['analytic_run_s_n16'])} s",
-            _sp(result.get("analytic_run_s_n16_spread")))
-        if d16:
-            row("  RHS evaluations (nfev)", f"{d16['nfev']} ({_num(d16['us_per_rhs'])} us each, incl. solver)",
-                "completed" if d16["completed"] else f"stopped at t = {_num(d16['t_end_s'])} s")
+        for key in ("analytic_run_s_n16", "analytic_run_s_n16_paper_guidance"):
+            if result.get(key) is None:
+                continue
+            d16 = det.get(key.replace("_s_", "_"), {})
+            row(f"analytic plant, {d16.get('scenario', 'N = 16')}, {_num(d16.get('horizon_s'))} s",
+                f"{_num(result[key])} s", _sp(result.get(f"{key}_spread")))
+            if d16:
+                row("  RHS evaluations (nfev)", f"{d16['nfev']} ({_num(d16['us_per_rhs'])} us each, incl. solver)",
+                    "completed" if d16["completed"] else f"stopped at t = {_num(d16['t_end_s'])} s")
     row("numba compile (fresh process, empty cache)",
         f"{_num(result['numba_compile_s'])} s" if result.get("numba_compile_s") is not None else "n/a",
         result.get("numba_compile_error") or "")
@@ -583,7 +602,7 @@ def format_scaling(scaling: dict[str, Any]) -> str:
     body = [(n, _num(r["controller_us"]), _num(r["mujoco_wall_per_sim_s"]), stop(r, "mujoco"),
              _num(r["analytic_wall_per_sim_s"]), stop(r, "analytic")) for n, r in scaling.items()]
     widths = [max(len(str(x[k])) for x in (head, *body)) for k in range(len(head))]
-    out = ["scaling on ring_scenario(paper, N) (one run per plant and N)"]
+    out = ["scaling on formation_ring(N) (one run per plant and N)"]
     out += ["  ".join(str(x[k]).rjust(widths[k]) for k in range(len(head))) for x in (head, *body)]
     return "\n".join(out)
 
