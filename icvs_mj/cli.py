@@ -437,10 +437,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
+def console_main() -> int:
+    """The ``icvs-mj`` program (and ``python -m icvs_mj``): ``main`` in a process that is icvs-mj's own, so
+    numba's reference counts are plain (``icvs_mj.control.fastcall.plain_refcounts``).  ``main`` itself,
+    called from someone else's Python, leaves them as they are."""
     from icvs_mj.control.fastcall import plain_refcounts
 
-    plain_refcounts()  # this process is icvs-mj's own (see plain_refcounts)
+    plain_refcounts()
+    return main()
+
+
+def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -458,4 +465,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console_main())

@@ -387,7 +387,12 @@ def test_mujoco_instability_from_a_huge_wrench(tmp_path, capsys):
 
 def _corrupt_qvel_from(t_bad: float, monkeypatch, before: bool):
     """Write NaN into qvel[0] (vehicle 0) once the physics reaches ``t_bad``: before a step (MuJoCo's own check
-    catches it, warns mjWARN_BADQVEL and resets) or after one (the plant's monitor sees it first)."""
+    catches it, warns mjWARN_BADQVEL and resets) or after one (the plant's monitor sees it first).  The fault
+    goes in through the Python binding, so the run takes the per-step Python loop (the compiled loop calls
+    MuJoCo's C mj_step itself; it meets MuJoCo's warnings in test_mujoco_blowup_is_an_instability)."""
+    from icvs_mj.plants.mujoco.plant import MuJoCoPlant
+
+    monkeypatch.setattr(MuJoCoPlant, "compiled_loop", False)
     real = mujoco.mj_step
 
     def mj_step(m, d, nstep=1):
