@@ -50,7 +50,7 @@ from icvs_mj.control.heading import heading_constraint
 from icvs_mj.control.model import ReducedModel, mass_multiply, mass_solve, velocity_terms
 from icvs_mj.control.obstacles import ObstacleMotion, obstacle_state
 from icvs_mj.control.reference import ReferenceCurve, ReferenceTable, attraction_heading, attraction_point
-from icvs_mj.control.spacing import SpacingProfile, reference_distance
+from icvs_mj.control.spacing import SpacingProfile, reference_distance, reference_distances
 from icvs_mj.control.traction import shape_demands
 from icvs_mj.registry import CONTROLLERS
 
@@ -630,6 +630,11 @@ class Controller:
     def reference_distance(self, t: float) -> tuple[float, float, float]:
         """(d_f, ḋ_f, d̈_f) at time t."""
         return reference_distance(t, SpacingProfile.from_scenario(self.scenario.spacing))
+
+    def reference_distances(self, t: np.ndarray) -> np.ndarray:
+        """d_f at every time of ``t`` (K,)."""
+        t = np.ascontiguousarray(t, dtype=float)
+        return reference_distances(t, SpacingProfile.from_scenario(self.scenario.spacing), np.empty(t.shape[0]))
 
     def compute_into(self, t: float, q: np.ndarray, qd: np.ndarray, alpha: np.ndarray, out: Command) -> int:
         """Evaluate into the arrays of ``out`` (no allocation): the fast path for plants.  ``q``, ``qd``

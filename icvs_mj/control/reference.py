@@ -83,6 +83,16 @@ def attraction_point(t: float, ref: ReferenceTable):
 
 
 @njit(cache=True)
+def attraction_points(t, ref: ReferenceTable, out):
+    """p_a at every time of ``t`` into ``out`` (K, 2)."""
+    for k in range(t.shape[0]):
+        px, py, _, _ = attraction_point(t[k], ref)
+        out[k, 0] = px
+        out[k, 1] = py
+    return out
+
+
+@njit(cache=True)
 def attraction_heading(t: float, ref: ReferenceTable):
     """The curve's tangent angle at p_a(t), ψ_ref = atan(y'(x)), and ψ̇_ref = y'' ẋ/(1 + y'²) with
     ẋ = v/√(1 + y'²) (0 once p_a is at rest).  Returns (ψ_ref, ψ̇_ref)."""
@@ -142,7 +152,8 @@ class ReferenceCurve:
 
     def sample(self, t: np.ndarray) -> np.ndarray:
         """p_a at each time in ``t``, shape (K, 2)."""
-        return np.array([self(float(tk))[0] for tk in np.atleast_1d(t)])
+        t = np.ascontiguousarray(np.atleast_1d(t), dtype=float)
+        return attraction_points(t, self.table, np.empty((t.shape[0], 2)))
 
     def polyline(self, n: int = 400) -> np.ndarray:
         x = np.linspace(self.x0, self.x1, n)

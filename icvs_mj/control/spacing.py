@@ -45,6 +45,14 @@ def reference_distance(t: float, sp: SpacingProfile):
     return sp.value, 0.0, 0.0
 
 
+@njit(cache=True)
+def reference_distances(t, sp: SpacingProfile, out):
+    """d_f at every time of ``t`` into ``out`` (the result arrays' ``d_f``)."""
+    for k in range(t.shape[0]):
+        out[k] = reference_distance(t[k], sp)[0]
+    return out
+
+
 def smallest_reference_distance(spacing) -> float:
     """inf over t ≥ 0 of d_f(t) for a scenario's ``[spacing]`` section (the formation at its most compact):
     constant: value; cosine: value - |amplitude| (value + amplitude when frequency = 0); exponential:

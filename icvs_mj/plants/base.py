@@ -98,7 +98,7 @@ def assemble(scenario: Scenario, controller: Controller, t: np.ndarray, q: np.nd
         uL, uR = wheel_torques(v.wheel_radius, v.half_track, q[..., 2], tau[..., 0], tau[..., 1], tau[..., 2])
         u = np.stack([uL, uR], axis=-1)
     arrays["u"] = u
-    arrays["d_f"] = np.array([controller.reference_distance(float(tk))[0] for tk in t])
+    arrays["d_f"] = controller.reference_distances(t)
     obst = obstacle_positions(scenario, t)
     arrays["d_obs"] = np.linalg.norm(q[:, :, None, :2] - obst[:, None, :, :], axis=-1)
     if ObstacleMotion.from_scenario(scenario).moving:

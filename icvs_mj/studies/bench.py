@@ -12,7 +12,10 @@ Everything is measured in one process (except the numba compile, which needs a f
 ``mujoco_closed_loop_s``   ``meta['loop_wall_time_s']`` of the paper run on MuJoCo (1 kHz control)
 ``mujoco_raw_physics_s``   the same number of bare ``mj_step`` s (``meta['physics_steps']``, one ``nstep``
                            call, zero ctrl) on a fresh MjData of the same model, settled on its contacts as the
-                           plant does first (untimed); ``mujoco_overhead_ratio`` = closed loop / bare physics
+                           plant does first (untimed); ``mujoco_overhead_ratio`` = closed loop / bare physics;
+                           ``mujoco_loop_physics_s`` MuJoCo's own timer of the loop's mj_step calls and
+                           ``mujoco_control_ratio`` = closed loop / that (the physics of a moving swarm costs
+                           more than the bare steps at rest)
 ``analytic_run_s``         ``meta['integration_wall_time_s']`` of the paper run on the analytic plant at the
                            paper's tolerances, with ``analytic_nfev`` right-hand-side evaluations
 ``realtime_factor``        {N: simulated s per wall s of the MuJoCo closed loop} for ``formation_ring`` N = 4, 32
@@ -25,7 +28,7 @@ Everything is measured in one process (except the numba compile, which needs a f
                            a 60 s run (``details.mujoco_runs_per_core_hour``): one run uses one core
 ``analytic_run_s_n16``     ``meta['integration_wall_time_s']`` of 16 vehicles on the analytic plant for 60 s at
                            the paper's tolerances on ``formation_ring(16)``; ``analytic_run_s_n16_paper_guidance``
-                           the same on ``ring_scenario(paper, 16)`` under the paper's Eqs. 6 and 8 (full bench)
+                           the same on ``ring_scenario(paper, 16)`` with ``PAPER_GUIDANCE`` (full bench)
 ``scaling``                {N: {``controller_us``, ``mujoco_wall_per_sim_s``, ``analytic_wall_per_sim_s``, and
                            each plant's ``t_end_s``, ``completed``, ``stopped_by``}} for N = 4, 8, 16, 32 on
                            ``formation_ring(N)`` over ``SCALING_HORIZONS`` (one run per plant and N; a
@@ -133,6 +136,18 @@ def formation_ring(n: int, horizon: float = PAPER_HORIZON) -> Scenario:
     from icvs_mj.studies.family import Member, family_scenario
 
     return family_scenario(Member(n, obstacles="clear"), horizon=horizon)
+
+
+#: the paper's guidance as printed: one attraction point (Eq. 6), cohesion over every pair (Eq. 8)
+PAPER_GUIDANCE = ("apf.attraction=point", "apf.cohesion=all")
+
+
+def paper_guidance(s: Scenario) -> Scenario:
+    """``s`` with ``PAPER_GUIDANCE`` instead of the ``auto`` default (which is the paper's only where the
+    formation fits inside d̄)."""
+    from icvs_mj.scenario import apply_overrides
+
+    return scenario_from_dict(apply_overrides(scenario_to_dict(s), PAPER_GUIDANCE), f"<paper_guidance({s.name})>")
 
 
 def with_horizon(s: Scenario, horizon: float) -> Scenario:
@@ -349,7 +364,7 @@ def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | No
     # 3. the paper run on MuJoCo: closed loop vs the same number of bare physics steps, and its recording
     say(f"MuJoCo closed loop, paper, {horizons['mujoco']:g} s x {repeat}")
     _warm_up_plant(MuJoCoPlant, paper)
-    closed, raw, ratio, run_wall = [], [], [], []
+    closed, raw, ratio, run_wall, in_loop, control = [], [], [], [], [], []
     result = None
     for _ in range(repeat):
         ctrl = mj_plant.make_controller()
@@ -359,10 +374,14 @@ def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | No
         closed.append(float(result.meta["loop_wall_time_s"]))
         raw.append(time_raw_physics(model, int(result.meta["physics_steps"]), paper.mujoco.settle_time))
         ratio.append(closed[-1] / raw[-1])
+        in_loop.append(float(result.meta["physics_wall_time_s"]))
+        control.append(closed[-1] / in_loop[-1])
     assert result is not None
     res["mujoco_closed_loop_s"], res["mujoco_closed_loop_s_spread"] = _median(closed), _spread(closed)
     res["mujoco_raw_physics_s"], res["mujoco_raw_physics_s_spread"] = _median(raw), _spread(raw)
     res["mujoco_overhead_ratio"], res["mujoco_overhead_ratio_spread"] = _median(ratio), _spread(ratio)
+    res["mujoco_loop_physics_s"], res["mujoco_loop_physics_s_spread"] = _median(in_loop), _spread(in_loop)
+    res["mujoco_control_ratio"], res["mujoco_control_ratio_spread"] = _median(control), _spread(control)
     physics_steps = int(result.meta["physics_steps"])
     details["mujoco_closed_loop"] = {
         "horizon_s": horizons["mujoco"], "t_end_s": float(result.meta["t_end"]),
@@ -428,8 +447,8 @@ def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | No
     h16 = N16_HORIZON[quick]
     cases16 = [("analytic_run_s_n16", "formation_ring(16)", formation_ring(16, h16), repeat)]
     if not quick:
-        cases16.append(("analytic_run_s_n16_paper_guidance", "ring_scenario(paper, 16)",
-                        with_horizon(ring_scenario(paper, 16), h16), 1))
+        cases16.append(("analytic_run_s_n16_paper_guidance", "paper_guidance(ring_scenario(paper, 16))",
+                        paper_guidance(with_horizon(ring_scenario(paper, 16), h16)), 1))
     for key, label, scen16, reps in cases16:
         say(f"analytic plant, {label}, {h16:g} s x {reps}")
         plant16 = AnalyticPlant(scen16)
@@ -535,6 +554,11 @@ def format_table(result: dict[str, Any]) -> str:
         row("  per physics step", f"{_num(cl['raw_physics_us_per_step'])} us", "")
     row("  closed loop / bare physics", f"{_num(result['mujoco_overhead_ratio'], 3)} x",
         _sp(result.get("mujoco_overhead_ratio_spread"), 3))
+    if result.get("mujoco_loop_physics_s") is not None:
+        row("  mj_step inside the closed loop (MuJoCo's timer)", f"{_num(result['mujoco_loop_physics_s'])} s",
+            _sp(result.get("mujoco_loop_physics_s_spread")))
+        row("  closed loop / its own physics", f"{_num(result['mujoco_control_ratio'], 3)} x",
+            _sp(result.get("mujoco_control_ratio_spread"), 3))
     an = det.get("analytic_run", {})
     row(f"analytic plant, paper {_num(hz.get('analytic_run'))} s ({an.get('solver', '?')})",
         f"{_num(result['analytic_run_s'])} s", _sp(result.get("analytic_run_s_spread")))
