@@ -438,12 +438,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def console_main() -> int:
-    """The ``icvs-mj`` program (and ``python -m icvs_mj``): ``main`` in a process that is icvs-mj's own, so
-    numba's reference counts are plain (``icvs_mj.control.fastcall.plain_refcounts``).  ``main`` itself,
-    called from someone else's Python, leaves them as they are."""
-    from icvs_mj.control.fastcall import plain_refcounts
+    """The ``icvs-mj`` program (and ``python -m icvs_mj``): ``main`` in a process that is icvs-mj's own, with
+    plain reference counts and quiet MuJoCo timers (``icvs_mj.runtime``).  ``main`` itself, called from
+    someone else's Python, leaves the process as it is."""
+    from icvs_mj.runtime import own_process
 
-    plain_refcounts()
+    own_process()
     return main()
 
 

@@ -47,7 +47,8 @@ def test_quick_bench_writes_every_key(quick_bench):
     assert hz["mujoco_closed_loop"] < 60 and hz["analytic_run"] < 60 and set(hz["realtime_factor"]) == {"4", "32"}
     assert res["details"]["mujoco_closed_loop"]["physics_steps"] == round(hz["mujoco_closed_loop"] / 0.001)
     assert {"icvs_mj", "mujoco", "numpy", "scipy", "numba"} <= set(res["versions"])
-    assert res["refcounts"] == "atomic"  # main() called from Python leaves them (console_main makes them plain)
+    assert res["refcounts"] == "atomic" and res["mujoco_timers"] == "on"  # main() leaves the process as it is
+    assert _finite(res["mujoco_loop_physics_s"]) and res["mujoco_control_ratio"] > 1
     assert _finite(res["analytic_run_s_n16"]) and res["details"]["analytic_run_n16"]["scenario"] == "formation_ring(16)"
     assert set(res["scaling"]) == {"4", "8"}
     for row in res["scaling"].values():  # the bench's course completes, so its rows time whole runs

@@ -116,22 +116,23 @@ def test_vectorized_jacobian_is_the_per_column_one(paper_scenario, n, horizon):
 
 _PLAIN_RUN = """
 import sys, numpy as np
-from icvs_mj.control.fastcall import plain_refcounts, refcounts_mode
-assert plain_refcounts() and refcounts_mode() == "plain"
+from icvs_mj.runtime import own_process
+assert own_process() == {"refcounts": "plain", "mujoco_timers": "quiet"}
 from icvs_mj.plants.mujoco.plant import MuJoCoPlant
 from icvs_mj.resources import scenario_path
 from icvs_mj.scenario import load_scenario
 from icvs_mj.studies.bench import with_horizon
 plant = MuJoCoPlant(with_horizon(load_scenario(scenario_path("paper")), 0.5))
 r = plant.run(plant.make_controller())
+assert r.meta["physics_wall_time_s"] is None  # MuJoCo's timers read 0
 np.savez(sys.argv[1], **r.arrays)
 """
 
 
-def test_plain_refcounts_change_no_result(paper_scenario, tmp_path):
-    """The command line's plain reference counts (``fastcall.plain_refcounts``) are bookkeeping only: a run
-    in a process that uses them gives this process's (atomic) arrays bit for bit; here, after numba's runtime
-    has started, asking for them does nothing."""
+def test_own_process_settings_change_no_result(paper_scenario, tmp_path):
+    """The program's process settings (``icvs_mj.runtime.own_process``: plain reference counts, quiet MuJoCo
+    timers) are bookkeeping only: a run in a process that uses them gives this process's arrays bit for bit;
+    here, after numba's runtime has started, asking for plain reference counts does nothing."""
     import subprocess
     import sys
 
@@ -140,6 +141,7 @@ def test_plain_refcounts_change_no_result(paper_scenario, tmp_path):
     plant = MuJoCoPlant(with_horizon(paper_scenario, 0.5))
     ref = plant.run(plant.make_controller())
     assert not plain_refcounts() and refcounts_mode() == "atomic"
+    assert ref.meta["physics_wall_time_s"] > 0  # MuJoCo's timers run in this process
     out = tmp_path / "plain.npz"
     subprocess.run([sys.executable, "-c", _PLAIN_RUN, str(out)], check=True, timeout=600)
     plain = np.load(out)

@@ -28,7 +28,8 @@ ATOMIC_REFCOUNTS_ENV = "ICVS_MJ_ATOMIC_REFCOUNTS"
 
 def plain_refcounts() -> bool:
     """Make numba's reference counts plain (non-atomic) increments, in a process icvs-mj owns (the command
-    line, ``icvs_mj.cli.console_main``, and the sweep's pool workers); returns whether it took effect.
+    line and the sweep's pool workers, through ``icvs_mj.runtime.own_process``); returns whether it took
+    effect.
 
     Every array a compiled call is handed, and every view it makes, takes an atomic increment and decrement
     of the array's reference count.  The control step touches a few hundred named arrays, and the atomic

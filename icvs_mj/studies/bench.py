@@ -13,9 +13,9 @@ Everything is measured in one process (except the numba compile, which needs a f
 ``mujoco_raw_physics_s``   the same number of bare ``mj_step`` s (``meta['physics_steps']``, one ``nstep``
                            call, zero ctrl) on a fresh MjData of the same model, settled on its contacts as the
                            plant does first (untimed); ``mujoco_overhead_ratio`` = closed loop / bare physics;
-                           ``mujoco_loop_physics_s`` MuJoCo's own timer of the loop's mj_step calls and
-                           ``mujoco_control_ratio`` = closed loop / that (the physics of a moving swarm costs
-                           more than the bare steps at rest)
+                           ``mujoco_loop_physics_s`` MuJoCo's own timer of the loop's mj_step calls in one
+                           more run with the timers on, and ``mujoco_control_ratio`` = that run's closed loop /
+                           its physics (a moving swarm's physics costs more than the bare steps at rest)
 ``analytic_run_s``         ``meta['integration_wall_time_s']`` of the paper run on the analytic plant at the
                            paper's tolerances, with ``analytic_nfev`` right-hand-side evaluations
 ``realtime_factor``        {N: simulated s per wall s of the MuJoCo closed loop} for ``formation_ring`` N = 4, 32
@@ -59,9 +59,9 @@ from typing import Any
 
 import numpy as np
 
-from icvs_mj.control.fastcall import refcounts_mode
 from icvs_mj.output import fmt
 from icvs_mj.resources import scenario_path
+from icvs_mj.runtime import mujoco_timers_mode, quiet_mujoco_timers, refcounts_mode
 from icvs_mj.scenario import Scenario, load_scenario, scenario_from_dict, scenario_to_dict
 
 #: the paper's 4-vehicle scene, relative to the source tree
@@ -335,7 +335,8 @@ def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | No
     sizes = QUICK_CONTROLLER_SIZES if quick else CONTROLLER_SIZES
     paper = load_scenario(scenario or PAPER_SCENARIO)
     res: dict[str, Any] = {"quick": bool(quick), "repeat": repeat, "scenario": paper.name,
-                           "refcounts": refcounts_mode()}  # numba's reference counts here (fastcall.plain_refcounts)
+                           # the process settings the figures were taken under (icvs_mj.runtime)
+                           "refcounts": refcounts_mode(), "mujoco_timers": mujoco_timers_mode()}
     details: dict[str, Any] = {}
 
     # 1. raw mj_step of the paper's scene, zero ctrl
@@ -364,7 +365,7 @@ def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | No
     # 3. the paper run on MuJoCo: closed loop vs the same number of bare physics steps, and its recording
     say(f"MuJoCo closed loop, paper, {horizons['mujoco']:g} s x {repeat}")
     _warm_up_plant(MuJoCoPlant, paper)
-    closed, raw, ratio, run_wall, in_loop, control = [], [], [], [], [], []
+    closed, raw, ratio, run_wall = [], [], [], []
     result = None
     for _ in range(repeat):
         ctrl = mj_plant.make_controller()
@@ -374,9 +375,17 @@ def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | No
         closed.append(float(result.meta["loop_wall_time_s"]))
         raw.append(time_raw_physics(model, int(result.meta["physics_steps"]), paper.mujoco.settle_time))
         ratio.append(closed[-1] / raw[-1])
-        in_loop.append(float(result.meta["physics_wall_time_s"]))
-        control.append(closed[-1] / in_loop[-1])
     assert result is not None
+    # the loop's own physics, from MuJoCo's timers: in one more run with them on where they are quiet here
+    quiet = mujoco_timers_mode() == "quiet"
+    quiet_mujoco_timers(False)
+    try:
+        timed = mj_plant.run(mj_plant.make_controller())
+    finally:
+        quiet_mujoco_timers(quiet)
+    in_loop = [float(timed.meta["physics_wall_time_s"] or math.nan)]
+    control = [float(timed.meta["loop_wall_time_s"]) / in_loop[0]]
+    del timed
     res["mujoco_closed_loop_s"], res["mujoco_closed_loop_s_spread"] = _median(closed), _spread(closed)
     res["mujoco_raw_physics_s"], res["mujoco_raw_physics_s_spread"] = _median(raw), _spread(raw)
     res["mujoco_overhead_ratio"], res["mujoco_overhead_ratio_spread"] = _median(ratio), _spread(ratio)
@@ -555,7 +564,8 @@ def format_table(result: dict[str, Any]) -> str:
     row("  closed loop / bare physics", f"{_num(result['mujoco_overhead_ratio'], 3)} x",
         _sp(result.get("mujoco_overhead_ratio_spread"), 3))
     if result.get("mujoco_loop_physics_s") is not None:
-        row("  mj_step inside the closed loop (MuJoCo's timer)", f"{_num(result['mujoco_loop_physics_s'])} s",
+        row("  mj_step inside the closed loop (one run, MuJoCo's timers on)",
+            f"{_num(result['mujoco_loop_physics_s'])} s",
             _sp(result.get("mujoco_loop_physics_s_spread")))
         row("  closed loop / its own physics", f"{_num(result['mujoco_control_ratio'], 3)} x",
             _sp(result.get("mujoco_control_ratio_spread"), 3))
@@ -604,7 +614,7 @@ def format_table(result: dict[str, Any]) -> str:
     head = (f"icvs-mj bench ({mode}, {result['repeat']} repetition{'s' if result['repeat'] != 1 else ''}; "
             f"median [min, max])  " + " ".join(f"{k} {v[k]}" for k in ("icvs_mj", "mujoco", "numpy", "scipy", "numba")
                                                 if k in v)
-            + f"  numba refcounts {result.get('refcounts', 'atomic')}")
+            + f"  numba refcounts {result.get('refcounts', 'atomic')}, MuJoCo timers {result.get('mujoco_timers', 'on')}")
     lines = [head, "-" * min(110, len(head))]
     lines += [f"{a.ljust(w0)}  {b.rjust(w1)}  {c}".rstrip() for a, b, c in rows]
     if scaling:

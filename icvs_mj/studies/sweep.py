@@ -211,11 +211,11 @@ class RunCache:
 
 def _worker_init() -> None:
     """Pool workers leave Ctrl-C to the parent, which cancels the sweep and stops them; they are icvs-mj's
-    own processes, so numba's reference counts there are plain (``fastcall.plain_refcounts``)."""
-    from icvs_mj.control.fastcall import plain_refcounts
+    own processes, so they take icvs-mj's process settings (``icvs_mj.runtime.own_process``)."""
+    from icvs_mj.runtime import own_process
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    plain_refcounts()
+    own_process()
 
 
 def process_pool(workers: int | None = None) -> cf.ProcessPoolExecutor:

@@ -840,7 +840,8 @@ class MuJoCoPlant:
         meta = base_meta(s, self.name, pipeline)
         meta.update(completed=bool(completed), interrupted=interrupted, realization=real.name, control_period=dt,
                     physics_steps=int(round(d.time / m.opt.timestep)), loop_wall_time_s=wall,
-                    # MuJoCo's own timer of its mj_step calls in the loop: the loop's physics share
-                    physics_wall_time_s=float(d.timer[mujoco.mjtTimer.mjTIMER_STEP].duration) - physics0,
+                    # MuJoCo's own timer of its mj_step calls in the loop: the loop's physics share (None
+                    # where the timers are quiet, icvs_mj.runtime)
+                    physics_wall_time_s=(float(d.timer[mujoco.mjtTimer.mjTIMER_STEP].duration) - physics0) or None,
                     t_end=float(rec[K - 1, 0]) if K else 0.0)
         return RunResult(arrays, meta, sorted(events, key=lambda e: e.time))

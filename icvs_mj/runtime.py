@@ -1,0 +1,72 @@
+"""Process-wide settings for the processes icvs-mj owns: the ``icvs-mj`` program and the sweep's pool workers.
+
+Two costs of a MuJoCo closed-loop step are bookkeeping, not physics or control:
+
+* numba's **atomic reference counts** (``control.fastcall.plain_refcounts``): every array a compiled call is
+  handed takes an atomic increment and decrement; in a process where only one thread runs compiled code
+  (icvs-mj's never releases the GIL) plain ones do the same;
+* MuJoCo's **profiling timers**: MuJoCo 4 reads a clock about twenty times per ``mj_step`` to fill
+  ``mjData.timer``, about 5 % of the paper scene's step (docs/performance.md).  ``quiet_mujoco_timers``
+  hands MuJoCo a compiled clock that reads 0 (``mjcb_time``), so the timers stay at 0 and nothing else
+  changes.
+
+Both are global to the process, so the library never changes them on import, and ``own_process`` is called
+only where icvs-mj owns the process.  ``ICVS_MJ_ATOMIC_REFCOUNTS=1`` and ``ICVS_MJ_MUJOCO_TIMERS=1`` keep
+numba's and MuJoCo's defaults there too.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+
+from icvs_mj.control.fastcall import plain_refcounts, refcounts_mode
+
+MUJOCO_TIMERS_ENV = "ICVS_MJ_MUJOCO_TIMERS"
+
+_zero_clock = None  # the ctypes pointer MuJoCo holds (kept alive here)
+
+
+def _zero_clock_pointer():
+    global _zero_clock
+    if _zero_clock is None:
+        from numba import cfunc
+
+        @cfunc("float64()", cache=True)
+        def zero_clock():
+            return 0.0
+
+        _zero_clock = ctypes.cast(zero_clock.address, ctypes.CFUNCTYPE(ctypes.c_double))
+    return _zero_clock
+
+
+def quiet_mujoco_timers(quiet: bool = True) -> bool:
+    """Stop (``quiet``) or restart MuJoCo's profiling timers in this process; returns whether they are quiet
+    now.  Never replaces a ``mjcb_time`` someone else set."""
+    import mujoco
+
+    current = mujoco.get_mjcb_time()
+    if quiet:
+        if current is None:
+            mujoco.set_mjcb_time(_zero_clock_pointer())
+            return True
+        return current is _zero_clock
+    if current is not None and current is _zero_clock:
+        mujoco.set_mjcb_time(None)
+    return False
+
+
+def mujoco_timers_mode() -> str:
+    """"quiet" or "on": whether MuJoCo's profiling timers run in this process."""
+    import mujoco
+
+    return "quiet" if _zero_clock is not None and mujoco.get_mjcb_time() is _zero_clock else "on"
+
+
+def own_process() -> dict[str, str]:
+    """The settings of a process icvs-mj owns (see the module docstring); returns the modes in effect.
+    Must run before numba's runtime starts (the first compiled call) for the reference counts to change."""
+    plain_refcounts()
+    if os.environ.get(MUJOCO_TIMERS_ENV, "") in ("", "0"):
+        quiet_mujoco_timers()
+    return {"refcounts": refcounts_mode(), "mujoco_timers": mujoco_timers_mode()}
