@@ -243,6 +243,7 @@ class MuJoCo:
     robust_gain_cap: float = 50.0  # fixed cap on ω(αΠ)² the lookahead realization applies; inf = none
     sampled_gain_margin: float = math.inf  # lookahead: k_β/P + ω(αΠ)² ≤ margin / control_period (sampled β loop); inf = off
     traction_utilisation: float = 0.0  # lookahead: fit commands to this fraction ρ of each wheel's friction circle (e.g. 0.8); 0 = off
+    heading_traction: float = 0.8  # lookahead: τ_r / τ_L add at most this fraction ρ of the wheels' yaw-acceleration budget at rest beyond τ_s's; 0 = off
     heading_offset: float = 0.5  # f0, m/s, regularising ψ^a where |f| -> 0 (lookahead realization)
     saturation: Annotated[str, SATURATIONS] = "yaw_priority"  # wheel-torque limiting
     barrier_clamp: float = 0.99  # |η| at which the lookahead controller's barrier is clamped
@@ -450,6 +451,7 @@ _BOUNDS: dict[type, dict[str, _Range]] = {
                                    "ring_margin_smoothing")},
         "heading_offset": _GE0,
         "traction_utilisation": _Range(lo=0.0, hi=1.0),
+        "heading_traction": _Range(lo=0.0, hi=1.0),
         "settle_time": _GE0,
         "barrier_clamp": _Range(lo=0.0, hi=1.0, lo_open=True, hi_open=True),
     },

@@ -220,3 +220,47 @@ def test_auto_cohesion_reaches_the_ring_separations_inside_d_max():
             expected[i] += g * (p[i] - p[j])
     np.testing.assert_allclose(f, expected, rtol=1e-12, atol=1e-12)
     assert np.abs(f).max() > 0.1  # the cohesion does act
+
+
+def test_robust_term_stays_inside_the_heading_budget():
+    """With ``robust_accel_limit`` (set by the lookahead realization from ``mujoco.heading_traction``) the
+    heading acceleration τ_r adds to τ_s's is at most max(limit - |k_s|, 0), for ARC and LQR alike; where it
+    fits, τ_r is the unlimited one; τ_s is never touched.  (The point model's M̄ e3 = (0, 0, Ī), so a heading
+    feedback k is τ_ψ = -Ī k.)"""
+    from conftest import admissible_state
+
+    from icvs_mj.control.controller import Controller
+
+    s = family_scenario(Member(5, obstacles="clear"))
+    s = dataclasses.replace(s, model=dataclasses.replace(s.model, variant="point"))
+    inertia = s.nominal_vehicle.inertia
+    rng = np.random.default_rng(7)
+    limit = 3.0
+    for name in ("arc", "lqr"):
+        free, held = Controller(s, name), Controller(s, name, robust_accel_limit=limit)
+        clipped = 0
+        for _ in range(50):
+            t, q, qd, _ = admissible_state(s, free, rng)
+            alpha = rng.uniform(0.5, 30.0, s.n_vehicles)
+            a, b = free(t, q, qd, alpha), held(t, q, qd, alpha)
+            np.testing.assert_array_equal(a.tau_s, b.tau_s)
+            ks, kr, kr_free = -a.tau_s[:, 2] / inertia, -b.tau_r[:, 2] / inertia, -a.tau_r[:, 2] / inertia
+            room = np.maximum(limit - np.abs(ks), 0.0)
+            assert np.all(np.abs(kr) <= room + 1e-9)
+            inside = np.abs(kr_free) <= room
+            np.testing.assert_allclose(kr[inside], kr_free[inside], rtol=0, atol=1e-12)
+            clipped += int(np.sum(~inside))
+        assert clipped > 0  # the states reach the limit, so the check above is not vacuous
+
+
+def test_low_friction_arc_ring_holds_inside_the_heading_budget():
+    """ARC's 5-ring on a μ = 0.3 floor with 12 % mass variation: without the robust term's tire budget
+    (``mujoco.heading_traction = 0``) the wheels slide (p99 slip 1.7) and two vehicles collide at 32 s; with the
+    default budget the ring completes the course with every bound held."""
+    s = family_scenario(Member(5, friction=0.3, mass_variation=0.12, obstacles="clear"))
+    r = simulate(s, "mujoco", "arc")
+    completed, pair_min, adj_min, adj_max = _safety(r, s)
+    assert completed and not [e for e in r.events if e.kind == "collision"]
+    assert pair_min > 2 * s.vehicle.envelope_radius and s.apf.d_min < adj_min and adj_max < s.apf.d_max
+    off = dataclasses.replace(s, mujoco=dataclasses.replace(s.mujoco, heading_traction=0.0))
+    assert any(e.kind == "collision" for e in simulate(off, "mujoco", "arc").events)

@@ -1,5 +1,9 @@
 """The paper runs give, metric for metric, the numbers recorded before the loop became a pipeline of stages
-(tests/data/paper_runs_before_pipeline.json): a refactoring of the loop must not change a single result."""
+(tests/data/paper_runs_before_pipeline.json): a refactoring of the loop must not change a single result.
+
+The MuJoCo defaults have since gained ``mujoco.heading_traction`` (the robust term inside the tires' yaw
+budget, issue 11); the golden runs are those of the configuration they were recorded on, so they pin it
+off (``LEGACY_MUJOCO``), and tests/test_mujoco_plant.py checks the paper course under the new default."""
 
 from __future__ import annotations
 
@@ -16,6 +20,8 @@ from icvs_mj.scenario import load_scenario
 
 GOLDEN = json.loads((Path(__file__).parent / "data" / "paper_runs_before_pipeline.json").read_text())["runs"]
 RTOL = 1e-12
+#: the MuJoCo defaults of the recording, where they have changed since
+LEGACY_MUJOCO = ["mujoco.heading_traction=0"]
 
 
 def _compare(expected, actual, path):
@@ -36,7 +42,7 @@ def _compare(expected, actual, path):
 @pytest.mark.parametrize("case", sorted(GOLDEN))
 def test_paper_run_metrics_are_unchanged(case):
     plant, realization, controller = case.split("-")
-    overrides = [] if realization == "none" else [f"mujoco.realization={realization}"]
+    overrides = [] if realization == "none" else [f"mujoco.realization={realization}", *LEGACY_MUJOCO]
     s = load_scenario(SCENARIOS / "paper.toml", overrides)
     m = compute_metrics(simulate(s, plant, controller), s)
     expected = {k: v for k, v in GOLDEN[case].items() if not k.endswith("wall_time_s")}

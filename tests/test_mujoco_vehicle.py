@@ -517,3 +517,41 @@ def test_a_vehicle_that_cannot_be_built_is_a_scenario_error():
     with pytest.raises(ScenarioError, match="nominal.mass = 2.5 kg"):
         MuJoCoPlant(load_scenario(SCENARIOS / "paper.toml", ["nominal.mass=2.5", "nominal.inertia=12.5",
                                                              "nominal.com_offset=0.3"]))
+
+
+@pytest.mark.parametrize("mu", [0.3, 1.0])
+def test_yaw_acceleration_budget_is_what_the_tires_give(mu):
+    """``realization.yaw_acceleration_budget`` (the default ``mujoco.heading_traction``'s ψ̈_max) against
+    MuJoCo's tire contacts, with the wheels' normal load read from the settled contacts: from rest, opposite
+    wheel torques that ask 90 % of the budget turn the vehicle about its axle at the asked rate with the wheels
+    rolling; torques that ask 130 % slide them (the axle slips sideways and the vehicle turns about a point
+    nearer its centre of mass)."""
+    from icvs_mj.plants.mujoco.realization import yaw_acceleration_budget
+
+    model, data, index, veh = _single(floor_friction=mu)
+    wheels = set(index.wheel_geom[0].tolist())
+    force = np.zeros(6)
+    loads = []
+    for k, c in enumerate(data.contact[: data.ncon]):
+        if {c.geom1, c.geom2} & wheels:
+            mujoco.mj_contactForce(model, data, k, force)
+            loads.append(force[0])
+    assert len(loads) == 2
+    budget = yaw_acceleration_budget(veh.inertia, veh.half_track, float(np.mean(loads)), mu, veh.mass, veh.com_offset)
+    act, wdof = index.actuator[0], index.wheel_dof[0]
+    dt = 0.02
+    for share in (0.9, 1.3):
+        d = mujoco.MjData(model)
+        mujoco.mj_copyData(d, model, data)
+        u_left, u_right = veh.wheel_torques(0.0, 0.0, 0.0, share * budget)  # the rolling model's torques
+        d.ctrl[act] = [u_left, u_right]
+        mujoco.mj_step(model, d, nstep=int(round(dt / model.opt.timestep)))
+        _, _, _, v, lateral, omega = _planar(d, index)
+        r_omega = veh.wheel_radius * d.qvel[wdof]
+        ground = np.array([v + veh.half_track * omega, v - veh.half_track * omega])
+        slip = np.max(np.abs(r_omega - ground) / np.abs(r_omega))
+        if share < 1:
+            assert abs(omega) / dt == pytest.approx(share * budget, rel=0.01)
+            assert slip < 0.01 and abs(lateral) < 1e-3
+        else:
+            assert slip > 0.5 and abs(lateral) > 5e-3

@@ -144,13 +144,21 @@ def rolled_eta(scenario, L, eps, t, qc, qdc, acc, offsets):
     return np.array(out)
 
 
+def _wheel_load(s):
+    """The static normal load of one driven wheel, as the MuJoCo plant computes it (the default
+    ``mujoco.heading_traction`` budget needs it)."""
+    from icvs_mj.plants.mujoco.plant import MuJoCoPlant
+
+    return MuJoCoPlant(s).wheel_load
+
+
 @pytest.mark.parametrize("name", ["cosine", "exponential"])
 def test_heading_aware_barrier_keeps_eq18_on_rolling_control_points(name):
     """With ``mujoco.ring_margin = "heading"`` the controller's commanded c̈ = τ_xy / m̄, rolled through the
     control points' nonholonomic kinematics (L ψ̈ = h⊥·c̈ - v ψ̇), gives ξ̈ + K_d ξ̇ + K_p ξ = 0 (Eq. 18) for the
     state-dependent bound ē - L sqrt(ε² + ‖h_k - h_j‖²): ξ by geometry, its derivatives by finite differences."""
     s = load_scenario(SCENARIOS / f"{name}.toml", ["mujoco.ring_margin=heading"])
-    real = LookaheadRealization(s, VEHICLE)
+    real = LookaheadRealization(s, VEHICLE, _wheel_load(s))
     ctrl = Controller(real.controller_scenario(), None, **real.controller_options())
     L, eps, m = real.offset, s.mujoco.ring_margin_smoothing, s.nominal_vehicle.mass
     Kp, Kd = s.control.Kp, s.control.Kd
@@ -180,11 +188,11 @@ def test_ring_margin_names_its_room():
     tightens it by L σ(Δψ) itself), and an L with no room for the largest tightening L sqrt(4 + ε²) is refused."""
     s = load_scenario(SCENARIOS / "cosine.toml")
     assert s.mujoco.ring_margin == "worst_case"
-    real = LookaheadRealization(s, VEHICLE)
+    real = LookaheadRealization(s, VEHICLE, _wheel_load(s))
     assert real.controller_scenario().spacing.error_bound == pytest.approx(2.5 - 2 * real.offset, abs=1e-15)
     assert "ring_margin_offset" not in real.controller_options()
     sh = load_scenario(SCENARIOS / "cosine.toml", ["mujoco.ring_margin=heading"])
-    real = LookaheadRealization(sh, VEHICLE)
+    real = LookaheadRealization(sh, VEHICLE, _wheel_load(sh))
     assert real.controller_scenario().spacing.error_bound == 2.5
     assert real.controller_options()["ring_margin_offset"] == real.offset
     # ē = 2.5 leaves room for L = 1.249 with 2L = 2.498, not with L sqrt(4 + ε²) = 2.5011 (ε = 0.1)

@@ -309,10 +309,15 @@ def test_bad_obstacle_motion_names_the_field():
 def test_a_held_measurement_makes_the_heading_loop_slower_and_the_sampled_gain_limit_follows_it():
     """With a measurement held for h = 50 ms, ARC's capped robust gain (50) gives k h = 68 × 0.05 > 2: the
     sampled heading loop β_{n+1} = (1 - k h) β_n is unstable, and ARC's swarm collides on MuJoCo while LQR's
-    (k h = 0.9) does not.  The sampled-loop limit with h = the sensing period (k h ≤ 1) keeps ARC safe."""
+    (k h = 0.9) does not.  The sampled-loop limit with h = the sensing period (k h ≤ 1) keeps ARC safe.  (Shown
+    without the default tire budget on the robust term, ``mujoco.heading_traction``, which bounds the robust
+    gain's heading acceleration too and also keeps ARC safe here.)"""
     from icvs_mj.plants.mujoco.realization import heading_loop_period, sampled_gain_limit
 
     held = ["sensing.model=noisy", "sensing.sample_period=0.05", "simulation.horizon=20"]
+    default = simulate(load_scenario(PAPER, held), "mujoco", "arc")
+    assert default.meta["completed"] and not any(e.kind == "collision" for e in default.events)
+    held.append("mujoco.heading_traction=0")
     s = load_scenario(PAPER, held)
     assert heading_loop_period(s) == 0.05 and heading_loop_period(load_scenario(PAPER)) == 0.001
     limited = load_scenario(PAPER, [*held, "mujoco.sampled_gain_margin=1"])

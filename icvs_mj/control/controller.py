@@ -77,6 +77,7 @@ class ControlGains(NamedTuple):
     heading_nullspace: bool  # β feedback inside the barrier's null space (needs lateral_offset > 0)
     margin_offset: float  # L of the heading-aware ring bound b = ē - L σ(Δψ) (``barrier``); 0 = the constant ē
     margin_smoothing: float  # ε of σ = sqrt(ε² + ‖h_k - h_j‖²) (used when margin_offset > 0)
+    robust_accel_limit: float  # |ψ̈| τ_r (ARC) or τ_L (LQR) may add beyond τ_s's k_β β / P (lookahead: the tires'); inf = none
 
 
 #: The scalars of a ControlLaw, by name: one record (numpy structured scalar) of the fields of ControlGains,
@@ -165,7 +166,7 @@ def gains_of(law) -> ControlGains:
                         p.gains_eps_omega, p.gains_Kp, p.gains_Kd, p.gains_kappa, p.gains_K_L,
                         p.gains_robust_gain_cap, p.gains_heading_offset, p.gains_ebar, p.gains_eta_max,
                         p.gains_lateral_offset, p.gains_heading_nullspace, p.gains_margin_offset,
-                        p.gains_margin_smoothing)
+                        p.gains_margin_smoothing, p.gains_robust_accel_limit)
 
 
 @njit(cache=True, inline="always")
@@ -481,6 +482,11 @@ def control_kernel_views(t, q, qd, alpha, law, work, out):
         elif ctrl == 2:  # LQR comparison
             ks = g.k_beta * bet / g.P
             kr = g.kappa * g.K_L * (qd[i, 2] - pad_i)
+        if g.robust_accel_limit < math.inf:
+            # the heading acceleration the robust (or LQR) term adds stays inside what is left of the tires'
+            # budget after τ_s's: asking more makes the wheels slide, which delivers less, not more
+            room = max(g.robust_accel_limit - abs(ks), 0.0)
+            kr = min(max(kr, -room), room)
         ks_all[i] = ks
         kr_all[i] = kr
         # ν of Eq. 31: drive the translational velocity toward the guidance vector
@@ -592,7 +598,8 @@ class Controller:
 
     def __init__(self, scenario, controller: str | None = None, *, heading_lateral_offset: float = 0.0,
                  eta_max: float | None = None, traction: np.ndarray | None = None,
-                 ring_margin_offset: float = 0.0, ring_margin_smoothing: float = 0.0):
+                 ring_margin_offset: float = 0.0, ring_margin_smoothing: float = 0.0,
+                 robust_accel_limit: float = math.inf):
         self.scenario = scenario
         c = scenario.control
         name = controller or c.controller
@@ -606,7 +613,8 @@ class Controller:
             heading_offset=c.heading_offset, ebar=scenario.spacing.error_bound,
             eta_max=float(self.eta_max if eta_max is None else eta_max),
             lateral_offset=float(heading_lateral_offset), heading_nullspace=bool(heading_lateral_offset > 0),
-            margin_offset=float(ring_margin_offset), margin_smoothing=float(ring_margin_smoothing))
+            margin_offset=float(ring_margin_offset), margin_smoothing=float(ring_margin_smoothing),
+            robust_accel_limit=float(robust_accel_limit))
         spacing = SpacingProfile.from_scenario(scenario.spacing)
         df0 = reference_distance(0.0, spacing)[0]
         # apf.attraction / apf.cohesion = auto resolve here, from the swarm size and the spacing profile

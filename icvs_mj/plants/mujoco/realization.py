@@ -35,6 +35,9 @@ named bundle of choices that sits between the controller and the wheels (chosen 
     * the robust gain limited by the sampled β loop's stability (``mujoco.sampled_gain_margin``, see
       :func:`sampled_gain_limit`; optionally also a fixed ``mujoco.robust_gain_cap``) and ψ^a regularised with
       ``mujoco.heading_offset`` f0 where |f| → 0;
+    * the robust term inside the tires' yaw budget (``mujoco.heading_traction`` ρ, default 0.8): τ_r (ARC) or
+      τ_L (LQR) adds at most ρ ψ̈_max - |k_s| of heading acceleration to τ_s's k_s, ψ̈_max the yaw
+      acceleration the wheels' friction circles give at rest (:func:`yaw_acceleration_budget`);
     * demand shaping (``mujoco.traction_utilisation`` ρ > 0): the controller fits every vehicle's commanded
       control-point acceleration to ρ times its wheels' friction circles and to the motors' torque-speed
       envelope, the barrier's part first, then damping and repulsion, then attraction and heading feedback
@@ -167,6 +170,17 @@ class Realization:
     def controller_scenario(self) -> Scenario:
         return self.scenario
 
+    def heading_accel_budget(self) -> float:
+        """``mujoco.heading_traction`` ρ times the yaw acceleration the wheels' friction gives at rest
+        (``yaw_acceleration_budget``): the most τ_r (ARC) or τ_L (LQR) may add to τ_s's heading feedback."""
+        mj = self.scenario.mujoco
+        if self.wheel_load is None:
+            raise ScenarioError("mujoco.heading_traction > 0 needs the wheels' normal load (a plant-built "
+                                "realization)", field="mujoco.heading_traction", value=mj.heading_traction)
+        v = self.vehicle
+        return mj.heading_traction * yaw_acceleration_budget(v.inertia, v.half_track, self.wheel_load,
+                                                             mj.floor_friction, v.mass, v.com_offset)
+
     def controller_options(self) -> dict:
         return {}
 
@@ -232,6 +246,8 @@ class LookaheadRealization(Realization):
         if self.heading_margin:
             opts["ring_margin_offset"] = self.offset
             opts["ring_margin_smoothing"] = mj.ring_margin_smoothing
+        if mj.heading_traction > 0:
+            opts["robust_accel_limit"] = self.heading_accel_budget()
         if mj.traction_utilisation > 0:
             if self.wheel_load is None:
                 raise ScenarioError("mujoco.traction_utilisation > 0 needs the wheels' normal load (a plant-built "
@@ -241,6 +257,19 @@ class LookaheadRealization(Realization):
                 v.mass, v.com_offset, v.inertia, v.wheel_radius, v.half_track, v.wheel_spin_inertia, self.wheel_load,
                 mj.floor_friction, mj.traction_utilisation, mj.torque_limit, mj.motor_no_load_speed, self.offset)
         return opts
+
+
+def yaw_acceleration_budget(inertia: float, half_track: float, wheel_load: float, friction: float, mass: float,
+                            com_offset: float) -> float:
+    """The largest yaw acceleration the two wheels' friction circles give a vehicle at rest:
+    ψ̈_max = 2 μ N / sqrt((I / ℓ^w)² + (m ℓ)²).
+
+    At rest and with no forward acceleration the wheels push equal and opposite forces F_L = -F_R = F (the
+    exact model's F_L + F_R = m(v̇ + ℓψ̇²) = 0), whose moment about the axle midpoint turns the vehicle:
+    2 ℓ^w F = I ψ̈ (I about the axle midpoint).  The centre of mass, ℓ behind the axle, then needs the lateral
+    force λ = -m ℓ ψ̈ at the axle, which the two wheels share.  Each wheel's friction circle,
+    F² + (λ/2)² ≤ (μ N)², gives the bound."""
+    return 2.0 * friction * wheel_load / math.hypot(inertia / half_track, mass * com_offset)
 
 
 def ring_margin_bound(L: float, eps: float, heading: bool) -> float:
