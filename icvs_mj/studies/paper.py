@@ -48,6 +48,9 @@ PAPER_TABLE4 = {"LQR": (0.308125, None), "ARC-1": (0.284783, 7.58), "ARC-2": (0.
 SCAN_PARAMS = ("control.Kp=5:40:6", "control.Kd=2:30:6")
 #: softened barrier gains for the time-varying runs on MuJoCo (the paper's are also run and reported)
 SOFT_GAINS = ("control.Kp=2", "control.Kd=3")
+#: the paper's gains with the lookahead realization's demand shaping: on MuJoCo K_p = 12, K_d = 6 ask 2-5
+#: times what the tires give at t = 0 (docs/mujoco-vehicle.md, section 8)
+SHAPED_DEMANDS = ("mujoco.traction_utilisation=0.8",)
 TIMEVARYING = ("cosine", "exponential")
 #: the cbf filter on Table 2 x150: robust to the unmodelled acceleration ‖Ω‖/m + the yaw moment's coupling
 CBF_ROBUST = ("filter.gain_pair=4", "filter.gain_obstacle=4", "filter.gain_adjacent=4", "filter.disturbance_bound=13")
@@ -322,8 +325,10 @@ class PaperReport:
         tasks, labels = [], []
         for name in TIMEVARYING:
             for plant in self.plants:
-                for vname, extra in variants + ([("soft gains K_p=2, K_d=3", SOFT_GAINS)] if plant == "mujoco" else []):
-                    tag = "paper" if not extra else "soft"
+                mujoco_variants = [("soft gains K_p=2, K_d=3", SOFT_GAINS),
+                                   ("paper gains, demands fitted to 0.8 of the tires", SHAPED_DEMANDS)]
+                for vname, extra in variants + (mujoco_variants if plant == "mujoco" else []):
+                    tag = {(): "paper", SOFT_GAINS: "soft", SHAPED_DEMANDS: "shaped"}[tuple(extra)]
                     tasks.append((name, self.overrides + tuple(extra), plant, None,
                                   self.out / "timevarying" / name / plant / tag))
                     labels.append((name, plant, vname, tag))
@@ -380,11 +385,14 @@ DISCUSSION = """## What differs between the plants, and why
 - **Contact physics adds slip and torque limits.** Wheel torques are bounded by the motors (20 N·m stall,
   back-EMF envelope) and the tires (μ = 1 with about 110 N on each driven wheel, i.e. ≈ 9 N·m before slip).
   The barrier's gains K_p = 12, K_d = 6 ask for about 10 m/s² right after t = 0 in the time-varying cases
-  (d_f(0) = 5.5 m with a pair at 3.32 m), which no tire gives: with the paper's gains those runs fail on
-  MuJoCo, with K_p = 2, K_d = 3 they complete inside the bounds.
-- **The robust gain cap decides Table 4 on MuJoCo.** A 1 kHz loop cannot hold ω(αΠ)² unbounded, so the
-  `lookahead` realization caps it at 50. With the cap binding, ARC-2 to ARC-4 give the same W^β and the
-  adaptive settings stop mattering; only ARC-1 (tiny α) stays below the cap and matches LQR.
+  (d_f(0) = 5.5 m with a pair at 3.32 m), which no tire gives: with the paper's gains as they are those runs
+  fail on MuJoCo; with the demands fitted to 0.8 of each wheel's friction circle, barrier first
+  (`mujoco.traction_utilisation = 0.8`), or with K_p = 2, K_d = 3, they complete inside the bounds.
+- **The tires decide Table 4 on MuJoCo.** The robust term may add to τ_s's heading feedback only what is left
+  of the wheels' yaw-acceleration budget (`mujoco.heading_traction`, default 0.8 of it; beyond it the wheels
+  slide), and the gain cap of 50 bounds it too. With those binding, ARC-2 to ARC-4 give about the same W^β and
+  the adaptive settings stop mattering; only ARC-1 (tiny α) stays below them and matches LQR
+  (docs/mujoco-vehicle.md, section 8).
 - **The faithful map (`paper` realization) is not hopeless with real motors.** With ideal torque sources
   (no back-EMF) slipping wheels spin up without bound and the runs end in tip-overs and collisions; with the
   motors' torque-speed envelope, ARC completes the course inside every bound (its strong yaw feedback keeps
