@@ -148,3 +148,32 @@ def test_own_process_settings_change_no_result(paper_scenario, tmp_path):
     assert set(plain.files) == set(ref.arrays)
     for key in plain.files:
         np.testing.assert_array_equal(plain[key], ref.arrays[key], err_msg=key)
+
+
+@pytest.mark.parametrize("overrides", [[], ["vehicle.payload_mass=5"]])
+def test_physics_model_drops_only_visual_geoms(overrides):
+    """The plant simulates the scene without its visual-only geoms (``scene.physics_model``): every geom that
+    can touch something is kept, in order, with the same bodies, masses and inertias; the exported spec keeps
+    them all (the paper runs are unchanged to 1e-12: tests/test_golden.py)."""
+    from icvs_mj.resources import scenario_path
+    from icvs_mj.scenario import load_scenario
+
+    plant = MuJoCoPlant(load_scenario(scenario_path("paper"), overrides))
+    full, lean = plant.spec.compile(), plant.model
+    solid = [full.geom(g).name for g in range(full.ngeom) if full.geom_contype[g] or full.geom_conaffinity[g]]
+    assert [lean.geom(g).name for g in range(lean.ngeom)] == solid and lean.ngeom < full.ngeom
+    for name in ("body_mass", "body_inertia", "body_ipos", "dof_armature"):
+        np.testing.assert_array_equal(getattr(lean, name), getattr(full, name), err_msg=name)
+
+
+def test_physics_model_keeps_a_visual_geom_that_carries_mass():
+    """A body whose mass comes from a visual-only geom (no explicit inertial) would lose it: the full model
+    is used."""
+    from icvs_mj.plants.mujoco.scene import physics_model
+
+    spec = build_scene([[0.0, 0.0, 0.0]])
+    body = spec.worldbody.add_body(name="marker", pos=[5.0, 5.0, 0.5])
+    body.add_freejoint()
+    body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.1, 0, 0], contype=0, conaffinity=0, mass=2.0)
+    model = physics_model(spec)
+    assert model.ngeom == spec.compile().ngeom and model.body("marker").mass[0] == pytest.approx(2.0)

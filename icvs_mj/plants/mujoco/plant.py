@@ -65,8 +65,8 @@ from icvs_mj.plants.mujoco.scene import (
     OBSTACLE,
     SceneIndex,
     build_scene,
-    compile_scene,
     nominal_vehicle_model,
+    physics_model,
     vehicle_prefix,
 )
 from icvs_mj.plants.mujoco.vehicle import NonholonomicVehicle
@@ -595,7 +595,7 @@ class MuJoCoPlant:
                                     terrain=[(p.center, p.size, p.friction) for p in scenario.terrain])
         except ValueError as exc:  # numbers that describe no buildable vehicle
             raise ScenarioError(f"the MuJoCo vehicle cannot be built: {exc}", field="vehicle") from None
-        self.model = compile_scene(self.spec)
+        self.model = physics_model(self.spec)  # without the visual-only geoms (self.spec keeps them)
         self.index = SceneIndex.from_model(self.model, scenario.n_vehicles)
         #: the simulated vehicle's exact nonholonomic model, read off the compiled scene
         self.vehicle = NonholonomicVehicle.from_model(self.model, self.index)

@@ -352,6 +352,38 @@ def compile_scene(spec: mujoco.MjSpec) -> mujoco.MjModel:
     return spec.compile()
 
 
+#: what a visual-only geom's removal must leave unchanged, or the full model is used
+_DYNAMICS_FIELDS = ("body_mass", "body_inertia", "body_ipos", "body_iquat", "body_pos", "body_quat", "dof_armature",
+                    "dof_damping", "jnt_pos", "jnt_axis", "actuator_gear", "geom_size", "geom_friction")
+
+
+def physics_model(spec: mujoco.MjSpec) -> mujoco.MjModel:
+    """The scene compiled without its visual-only geoms (contype = conaffinity = 0: the tray's nose, the mast,
+    the caster mount, the wheels' discs and spokes, the payload marker), 28 of the paper scene's 48 geoms.
+    MuJoCo places every geom at every step and the broadphase bounds them, about 7 % of a paper run, for
+    geoms that never touch anything.  Every body's mass and inertia is explicit, so the dynamics cannot
+    change; that is checked here (the bodies, joints, actuators and the collidable geoms of both models must
+    be equal), and the full model is returned where it does not hold.  ``spec`` itself is not touched: it
+    stays what ``icvs-mj scene`` exports."""
+    full = compile_scene(spec)
+    lean_spec = spec.copy()
+    for geom in list(lean_spec.geoms):
+        if geom.contype == 0 and geom.conaffinity == 0:
+            lean_spec.delete(geom)
+    try:
+        lean = compile_scene(lean_spec)
+    except ValueError:  # e.g. a moving body whose only mass was a visual geom's
+        return full
+    keep = [g for g in range(full.ngeom) if full.geom_contype[g] or full.geom_conaffinity[g]]
+    same = (lean.nq, lean.nv, lean.nu, lean.nbody, lean.ngeom) == (full.nq, full.nv, full.nu, full.nbody, len(keep))
+    for name in _DYNAMICS_FIELDS:
+        if not same:
+            break
+        a, b = getattr(full, name), getattr(lean, name)
+        same = np.array_equal(a[keep] if name.startswith("geom_") else a, b)
+    return lean if same else full
+
+
 def write_scene_xml(spec: mujoco.MjSpec, path) -> Path:
     """Write the composed scene as one self-contained MJCF file (opens in MuJoCo's viewer).
 
