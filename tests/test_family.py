@@ -12,7 +12,7 @@ from icvs_mj.control.traction import feasible_fraction, shape_demands, traction_
 from icvs_mj.metrics import pair_distances
 from icvs_mj.plants.mujoco.realization import sampled_gain_limit
 from icvs_mj.runner import simulate
-from icvs_mj.studies.family import Member, family_scenario, ring_poses
+from icvs_mj.studies.family import Member, family_scenario, paper_guidance, ring_poses
 
 K = traction_constants(50.0, 0.3, 12.5, 0.08, 0.35, 0.0048, 111.5, 1.0, 0.8, 20.0, 50.0, 0.3)
 
@@ -90,11 +90,6 @@ def formation_options(s):
     return dataclasses.replace(
         s, apf=dataclasses.replace(s.apf, attraction="slots", cohesion="adjacent", repulsion_hold=0.3),
         mujoco=dataclasses.replace(s.mujoco, traction_utilisation=0.8))
-
-
-def paper_guidance(s):
-    """Eqs. 6 and 8 as printed, whatever the swarm: one attraction point, the cohesion over every pair."""
-    return dataclasses.replace(s, apf=dataclasses.replace(s.apf, attraction="point", cohesion="all"))
 
 
 # The defaults (apf.attraction = apf.cohesion = "auto"; no other option).  N = 5, 8 and 12 run on the ``clear``

@@ -81,20 +81,30 @@ def test_two_vehicles_driven_into_each_other_collide():
     assert deepest < 0.05  # soft contact at impact (default solref); passing through would be > 0.5 m
 
 
+def _runs(plant_cls, s, attribute, values):
+    """One run of ``s`` per value of the plant class attribute ``attribute``."""
+    out = []
+    for value in values:
+        plant = plant_cls(s)
+        setattr(plant, attribute, value)
+        out.append(plant.run(plant.make_controller()))
+    return out
+
+
+def _assert_same_arrays(a, b):
+    """Every result array of ``a`` (a mapping) is ``b``'s, bit for bit, and they have the same keys."""
+    assert set(a.keys()) == set(b.keys())
+    for key in a.keys():
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
 @pytest.mark.skipif(not COMPILED_PHYSICS, reason="MuJoCo's C library was not found for the compiled loop")
 @pytest.mark.parametrize("realization", ["lookahead", "paper"])
 def test_compiled_loop_is_the_python_loop(paper_scenario, realization):
     s = with_horizon(dataclasses.replace(paper_scenario, mujoco=dataclasses.replace(
         paper_scenario.mujoco, realization=realization)), 1.0)
-    out = []
-    for compiled in (True, False):
-        plant = MuJoCoPlant(s)
-        plant.compiled_loop = compiled
-        out.append(plant.run(plant.make_controller()))
-    a, b = out
-    assert a.arrays.keys() == b.arrays.keys()
-    for key in a.arrays:
-        np.testing.assert_array_equal(a.arrays[key], b.arrays[key], err_msg=key)
+    a, b = _runs(MuJoCoPlant, s, "compiled_loop", (True, False))
+    _assert_same_arrays(a.arrays, b.arrays)
     assert [(e.time, e.kind) for e in a.events] == [(e.time, e.kind) for e in b.events]
     assert a.meta["physics_steps"] == b.meta["physics_steps"] == 1000
 
@@ -102,16 +112,10 @@ def test_compiled_loop_is_the_python_loop(paper_scenario, realization):
 @pytest.mark.parametrize(("n", "horizon"), [(4, 3.0), (16, 0.5)])
 def test_vectorized_jacobian_is_the_per_column_one(paper_scenario, n, horizon):
     s = with_horizon(paper_scenario if n == 4 else ring_scenario(paper_scenario, n), horizon)
-    out = []
-    for vectorized in (True, False):
-        plant = AnalyticPlant(s)
-        plant.vectorized_jacobian = vectorized
-        out.append(plant.run(plant.make_controller()))
-    a, b = out
+    a, b = _runs(AnalyticPlant, s, "vectorized_jacobian", (True, False))
     assert a.meta["completed"] and b.meta["completed"]
     assert a.meta["nfev"] == b.meta["nfev"] > 0
-    for key in a.arrays:
-        np.testing.assert_array_equal(a.arrays[key], b.arrays[key], err_msg=key)
+    _assert_same_arrays(a.arrays, b.arrays)
 
 
 _PLAIN_RUN = """
@@ -144,10 +148,7 @@ def test_own_process_settings_change_no_result(paper_scenario, tmp_path):
     assert ref.meta["physics_wall_time_s"] > 0  # MuJoCo's timers run in this process
     out = tmp_path / "plain.npz"
     subprocess.run([sys.executable, "-c", _PLAIN_RUN, str(out)], check=True, timeout=600)
-    plain = np.load(out)
-    assert set(plain.files) == set(ref.arrays)
-    for key in plain.files:
-        np.testing.assert_array_equal(plain[key], ref.arrays[key], err_msg=key)
+    _assert_same_arrays(dict(np.load(out)), ref.arrays)
 
 
 @pytest.mark.parametrize("overrides", [[], ["vehicle.payload_mass=5"]])

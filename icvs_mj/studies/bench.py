@@ -28,7 +28,7 @@ Everything is measured in one process (except the numba compile, which needs a f
                            a 60 s run (``details.mujoco_runs_per_core_hour``): one run uses one core
 ``analytic_run_s_n16``     ``meta['integration_wall_time_s']`` of 16 vehicles on the analytic plant for 60 s at
                            the paper's tolerances on ``formation_ring(16)``; ``analytic_run_s_n16_paper_guidance``
-                           the same on ``ring_scenario(paper, 16)`` with ``PAPER_GUIDANCE`` (full bench)
+                           the same on ``ring_scenario(paper, 16)`` under ``family.paper_guidance`` (full bench)
 ``scaling``                {N: {``controller_us``, ``mujoco_wall_per_sim_s``, ``analytic_wall_per_sim_s``, and
                            each plant's ``t_end_s``, ``completed``, ``stopped_by``}} for N = 4, 8, 16, 32 on
                            ``formation_ring(N)`` over ``SCALING_HORIZONS`` (one run per plant and N; a
@@ -136,18 +136,6 @@ def formation_ring(n: int, horizon: float = PAPER_HORIZON) -> Scenario:
     from icvs_mj.studies.family import Member, family_scenario
 
     return family_scenario(Member(n, obstacles="clear"), horizon=horizon)
-
-
-#: the paper's guidance as printed: one attraction point (Eq. 6), cohesion over every pair (Eq. 8)
-PAPER_GUIDANCE = ("apf.attraction=point", "apf.cohesion=all")
-
-
-def paper_guidance(s: Scenario) -> Scenario:
-    """``s`` with ``PAPER_GUIDANCE`` instead of the ``auto`` default (which is the paper's only where the
-    formation fits inside d̄)."""
-    from icvs_mj.scenario import apply_overrides
-
-    return scenario_from_dict(apply_overrides(scenario_to_dict(s), PAPER_GUIDANCE), f"<paper_guidance({s.name})>")
 
 
 def with_horizon(s: Scenario, horizon: float) -> Scenario:
@@ -456,6 +444,8 @@ def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | No
     h16 = N16_HORIZON[quick]
     cases16 = [("analytic_run_s_n16", "formation_ring(16)", formation_ring(16, h16), repeat)]
     if not quick:
+        from icvs_mj.studies.family import paper_guidance  # family imports this module
+
         cases16.append(("analytic_run_s_n16_paper_guidance", "paper_guidance(ring_scenario(paper, 16))",
                         paper_guidance(with_horizon(ring_scenario(paper, 16), h16)), 1))
     for key, label, scen16, reps in cases16:

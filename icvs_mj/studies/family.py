@@ -116,6 +116,12 @@ def ring_poses(base: Scenario, n: int, obstacles: Sequence[Obstacle]) -> tuple[t
     raise ValueError("no ring start clear of the obstacles")  # pragma: no cover - 200 m always clears
 
 
+def paper_guidance(s: Scenario) -> Scenario:
+    """``s`` with Eqs. 6 and 8 as printed, whatever the swarm (one attraction point, the cohesion over every
+    pair), instead of the ``auto`` default, which is the paper's only where the formation fits inside d̄."""
+    return dataclasses.replace(s, apf=dataclasses.replace(s.apf, attraction="point", cohesion="all"))
+
+
 def family_scenario(member: Member, base: Scenario | None = None, horizon: float | None = None) -> Scenario:
     """The scenario of ``member`` built on ``base`` (the bundled paper scenario by default)."""
     base = load_scenario(scenario_path("paper")) if base is None else base

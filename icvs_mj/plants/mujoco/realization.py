@@ -170,17 +170,6 @@ class Realization:
     def controller_scenario(self) -> Scenario:
         return self.scenario
 
-    def heading_accel_budget(self) -> float:
-        """``mujoco.heading_traction`` ρ times the yaw acceleration the wheels' friction gives at rest
-        (``yaw_acceleration_budget``): the most τ_r (ARC) or τ_L (LQR) may add to τ_s's heading feedback."""
-        mj = self.scenario.mujoco
-        if self.wheel_load is None:
-            raise ScenarioError("mujoco.heading_traction > 0 needs the wheels' normal load (a plant-built "
-                                "realization)", field="mujoco.heading_traction", value=mj.heading_traction)
-        v = self.vehicle
-        return mj.heading_traction * yaw_acceleration_budget(v.inertia, v.half_track, self.wheel_load,
-                                                             mj.floor_friction, v.mass, v.com_offset)
-
     def controller_options(self) -> dict:
         return {}
 
@@ -239,6 +228,17 @@ class LookaheadRealization(Realization):
                                                                       sampled_gain_limit(s)),
                                         heading_offset=max(s.control.heading_offset, mj.heading_offset)),
         )
+
+    def heading_accel_budget(self) -> float:
+        """``mujoco.heading_traction`` ρ times the yaw acceleration the wheels' friction gives at rest
+        (``yaw_acceleration_budget``): the most τ_r (ARC) or τ_L (LQR) may add to τ_s's heading feedback."""
+        mj = self.scenario.mujoco
+        if self.wheel_load is None:
+            raise ScenarioError("mujoco.heading_traction > 0 needs the wheels' normal load (a plant-built "
+                                "realization)", field="mujoco.heading_traction", value=mj.heading_traction)
+        v = self.vehicle
+        return mj.heading_traction * yaw_acceleration_budget(v.inertia, v.half_track, self.wheel_load,
+                                                             mj.floor_friction, v.mass, v.com_offset)
 
     def controller_options(self) -> dict:
         opts = {"heading_lateral_offset": self.offset, "eta_max": self.scenario.mujoco.barrier_clamp}
