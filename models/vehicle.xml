@@ -32,10 +32,12 @@
   Contacts.
     Wheels: one sphere of radius r each (one clean contact, where a cylinder makes two rim contacts that scrub in turns), plus a visual-only
       cylinder.  Contact parameters of two geoms of equal priority combine as: friction = element-wise
-      maximum, condim = maximum, solref/solimp = solmix-weighted average.  The wheel friction is tiny
-      (0.001) so the floor's friction, set per scenario by the scene composer, is the one that acts; the
-      wheel's solmix = 1000 makes its stiffer solref/solimp win the average (weight 1000/1001) without
-      using `priority`, which would also impose the wheel's friction.
+      maximum, condim = maximum, solref/solimp = average (MuJoCo's default option/solmix).  The wheel
+      friction is tiny (0.001) so the floor's friction, set per scenario by the scene composer, is the one
+      that acts.  The tire's compliance (solref/solimp below) is the wheel's; the scene composer gives the
+      ground geoms (floor, terrain patches) the same values, so the average is exactly the tire's on every
+      MuJoCo 4.x (`priority` instead would also impose the wheel's friction; MuJoCo 4.1 removed the
+      per-geom solmix weight that 4.0 had).
     Caster: an idealised ball-transfer unit, a frictionless chassis sphere (condim 1 + priority 1: its
       condim 1 beats the floor's 3, so the contact has no friction at all).
   Contact filtering (contype/conaffinity; bit 1 = ground, bit 2 = solid, set for the floor and the obstacles
@@ -79,7 +81,7 @@
         <inertial pos="0 0 0" mass="1.5" diaginertia="0.0026 0.0048 0.0026"/>
         <joint name="hinge_L" type="hinge" axis="0 1 0"/>
         <geom name="wheel_L_contact" type="sphere" size="0.08" group="3" rgba="0.1 0.1 0.1 0.3"
-              friction="0.001 0.001 0.0001" solmix="1000" solref="0.005 1"
+              friction="0.001 0.001 0.0001" solref="0.005 1"
               solimp="0.99 0.99 0.001 0.5 2" contype="0" conaffinity="1"/>
         <geom name="wheel_L_visual" type="cylinder" size="0.08 0.02" zaxis="0 1 0"
               rgba="0.1 0.1 0.1 1" contype="0" conaffinity="0" group="1"/>
@@ -92,7 +94,7 @@
         <inertial pos="0 0 0" mass="1.5" diaginertia="0.0026 0.0048 0.0026"/>
         <joint name="hinge_R" type="hinge" axis="0 1 0"/>
         <geom name="wheel_R_contact" type="sphere" size="0.08" group="3" rgba="0.1 0.1 0.1 0.3"
-              friction="0.001 0.001 0.0001" solmix="1000" solref="0.005 1"
+              friction="0.001 0.001 0.0001" solref="0.005 1"
               solimp="0.99 0.99 0.001 0.5 2" contype="0" conaffinity="1"/>
         <geom name="wheel_R_visual" type="cylinder" size="0.08 0.02" zaxis="0 1 0"
               rgba="0.1 0.1 0.1 1" contype="0" conaffinity="0" group="1"/>

@@ -8,7 +8,9 @@ compiled model, so nothing downstream slices MuJoCo arrays with magic numbers.
 
 Contact parameters: the floor carries the scenario's friction; the wheels' own friction is tiny, and two
 geoms of equal priority take the element-wise maximum, so the floor's value is the one that acts on the
-wheels (see the header of ``models/vehicle.xml``).  MuJoCo planes are infinite for collision; the floor's
+wheels (see the header of ``models/vehicle.xml``).  The ground (floor and terrain patches) carries the
+tire's compliance, the wheel geoms' solref/solimp (``tire_compliance``): equal-priority contacts average
+them, so every wheel contact has exactly the tire's values.  MuJoCo planes are infinite for collision; the floor's
 size only sets how much of it is drawn.
 """
 
@@ -164,6 +166,7 @@ def build_scene(
     grid.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"  # 1 m squares
 
     wb = spec.worldbody
+    tire = tire_compliance()
     wb.add_light(
         name="sun",
         pos=[center[0], center[1], 30.0],
@@ -176,6 +179,8 @@ def build_scene(
         pos=[center[0], center[1], 0.0],
         size=[half[0], half[1], 1.0],
         friction=[floor_friction, 0.005, 0.0001],
+        solref=tire[0],
+        solimp=tire[1],
         material="grid",
         contype=FLOOR_BITS[0],
         conaffinity=FLOOR_BITS[1],
@@ -216,7 +221,7 @@ def build_scene(
         wb.add_geom(name=TERRAIN.format(k), type=mujoco.mjtGeom.mjGEOM_BOX,
                     pos=[float(c[0]), float(c[1]), TERRAIN_RISE - TERRAIN_THICKNESS / 2],
                     size=[hx, hy, TERRAIN_THICKNESS / 2], friction=[mu, 0.005, 0.0001],
-                    rgba=[0.55, 0.45, 0.30, 1.0])
+                    solref=tire[0], solimp=tire[1], rgba=[0.55, 0.45, 0.30, 1.0])
 
     for act in spec.actuators:
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
@@ -224,6 +229,19 @@ def build_scene(
         act.ctrlrange = [-torque_limit, torque_limit]
         act.forcerange = [-torque_limit, torque_limit]
     return spec
+
+
+@functools.cache
+def tire_compliance() -> tuple[list[float], list[float]]:
+    """(solref, solimp) of the vehicle's wheel contact geoms in ``models/vehicle.xml``, which the scene gives
+    the ground too (module docstring)."""
+    spec = mujoco.MjSpec.from_file(str(vehicle_spec_path()))
+    refs = {tuple(spec.geom(g).solref) for g in WHEEL_GEOMS}
+    imps = {tuple(spec.geom(g).solimp) for g in WHEEL_GEOMS}
+    if len(refs) != 1 or len(imps) != 1:
+        raise ValueError(f"the wheel contact geoms {WHEEL_GEOMS} must share one solref and solimp; "
+                         f"got {sorted(refs)} and {sorted(imps)}")
+    return list(refs.pop()), list(imps.pop())
 
 
 CASTER = "caster"
