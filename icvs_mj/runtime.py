@@ -18,6 +18,7 @@ numba's and MuJoCo's defaults there too.
 from __future__ import annotations
 
 import ctypes
+import functools
 import os
 
 from icvs_mj.control.fastcall import plain_refcounts, refcounts_mode
@@ -70,3 +71,30 @@ def own_process() -> dict[str, str]:
     if os.environ.get(MUJOCO_TIMERS_ENV, "") in ("", "0"):
         quiet_mujoco_timers()
     return {"refcounts": refcounts_mode(), "mujoco_timers": mujoco_timers_mode()}
+
+
+@functools.cache
+def numerics_environment() -> dict:
+    """What, beyond the code and the scenario, decides a run's floating-point results, bit for bit.
+
+    numba compiles for the host CPU (its vector width and FMA change the rounding), OpenBLAS picks its
+    kernels by CPU (the analytic plant's LU factorisations), libm is the C library's, and MuJoCo's own
+    releases change its solver.  The stiff solver and the contacts amplify a last-bit difference to 1e-5 and
+    more over a 60 s run, so a result is reproducible to 1e-12 only where all of these agree
+    (tests/test_golden.py)."""
+    import platform
+
+    import llvmlite.binding as llvm
+    import mujoco
+    import numba
+    import numpy
+    import scipy
+    import scipy.linalg  # noqa: F401  (loads scipy's OpenBLAS, so threadpoolctl sees it)
+    from threadpoolctl import threadpool_info
+
+    blas = sorted({f"{i.get('internal_api')} {i.get('version')} {i.get('architecture')}"
+                   for i in threadpool_info() if i.get("user_api") == "blas"})
+    return {"machine": platform.machine(), "compiled_cpu": numba.config.CPU_NAME or llvm.get_host_cpu_name(),
+            "blas": blas, "libc": " ".join(platform.libc_ver()), "python": platform.python_version(),
+            "mujoco": mujoco.__version__, "numpy": numpy.__version__, "scipy": scipy.__version__,
+            "numba": numba.__version__}

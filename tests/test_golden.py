@@ -1,27 +1,38 @@
-"""The paper runs give, metric for metric, the numbers recorded before the loop became a pipeline of stages
-(tests/data/paper_runs_before_pipeline.json): a refactoring of the loop must not change a single result.
+"""The paper runs give, metric for metric, the numbers recorded for this numerics environment
+(tests/data/golden_runs.json, written by tests/record_golden.py): a refactoring of the loop must not change a
+single result.
 
-The MuJoCo defaults have since gained ``mujoco.heading_traction`` (the robust term inside the tires' yaw
-budget, issue 11); the golden runs are those of the configuration they were recorded on, so they pin it
-off (``LEGACY_MUJOCO``), and tests/test_mujoco_plant.py checks the paper course under the new default."""
+The comparison is to 1e-12, so it holds only where the record was made: the same MuJoCo release, the same
+CPU for numba's code and OpenBLAS's kernels, the same C library (``icvs_mj.runtime.numerics_environment``).
+Between two such environments the same code differs by about 3e-5 in the analytic plant's W^β after 60 s
+and more on MuJoCo (docs/performance.md, "Reproducibility").  In an environment without a record the
+cases skip and say which fields differ from the nearest record and how to record one."""
 
 from __future__ import annotations
 
-import json
 import math
-from pathlib import Path
 
 import pytest
-from conftest import SCENARIOS
+from record_golden import CASES, case_metrics, load_records
 
-from icvs_mj.metrics import compute_metrics
-from icvs_mj.runner import simulate
-from icvs_mj.scenario import load_scenario
+from icvs_mj.runtime import numerics_environment
 
-GOLDEN = json.loads((Path(__file__).parent / "data" / "paper_runs_before_pipeline.json").read_text())["runs"]
 RTOL = 1e-12
-#: the MuJoCo defaults of the recording, where they have changed since
-LEGACY_MUJOCO = ["mujoco.heading_traction=0"]
+ENV = numerics_environment()
+RECORDS = load_records()
+RECORD = next((r for r in RECORDS if r["environment"] == ENV), None)
+
+
+def _missing_record() -> str:
+    def differences(r):
+        return [k for k in sorted(set(ENV) | set(r["environment"])) if ENV.get(k) != r["environment"].get(k)]
+
+    nearest = min(RECORDS, key=lambda r: len(differences(r)), default=None)
+    where = "no records" if nearest is None else (
+        "nearest record differs in " + ", ".join(f"{k} ({nearest['environment'].get(k)!r} there, "
+                                                 f"{ENV.get(k)!r} here)" for k in differences(nearest)))
+    return f"no golden record for this numerics environment: {where}; record one with " \
+           "`python tests/record_golden.py`"
 
 
 def _compare(expected, actual, path):
@@ -39,11 +50,14 @@ def _compare(expected, actual, path):
         assert actual == expected, f"{path}: {actual!r} != {expected!r}"
 
 
-@pytest.mark.parametrize("case", sorted(GOLDEN))
+def test_the_golden_file_holds_every_case_in_every_record():
+    assert RECORDS, "tests/data/golden_runs.json holds no record"
+    for r in RECORDS:
+        assert sorted(r["runs"]) == sorted(CASES), r["environment"]
+
+
+@pytest.mark.parametrize("case", CASES)
 def test_paper_run_metrics_are_unchanged(case):
-    plant, realization, controller = case.split("-")
-    overrides = [] if realization == "none" else [f"mujoco.realization={realization}", *LEGACY_MUJOCO]
-    s = load_scenario(SCENARIOS / "paper.toml", overrides)
-    m = compute_metrics(simulate(s, plant, controller), s)
-    expected = {k: v for k, v in GOLDEN[case].items() if not k.endswith("wall_time_s")}
-    _compare(expected, m, case)
+    if RECORD is None:
+        pytest.skip(_missing_record())
+    _compare(RECORD["runs"][case], case_metrics(case), case)

@@ -306,12 +306,25 @@ def test_bad_obstacle_motion_names_the_field():
         load_scenario(PAPER, ["obstacles[0].waypoints=[[1.0, 1.0]]"])
 
 
+def _alternation_share(result, period):
+    """Share of the heading errors' power (after the first 2 s) within ±20 % of 1/(2 period): the sign
+    alternation β_{n+1} = (1 - k h) β_n, k h > 2, of an unstable sampled loop."""
+    t, beta = result.arrays["t"], result.arrays["beta"]
+    b = beta[t > 2.0]
+    power = (np.abs(np.fft.rfft(b - b.mean(axis=0), axis=0)) ** 2).sum(axis=1)
+    f = np.fft.rfftfreq(len(b), t[1] - t[0])
+    band = np.abs(f - 0.5 / period) < 0.1 / period
+    return power[band].sum() / power.sum()
+
+
 def test_a_held_measurement_makes_the_heading_loop_slower_and_the_sampled_gain_limit_follows_it():
     """With a measurement held for h = 50 ms, ARC's capped robust gain (50) gives k h = 68 × 0.05 > 2: the
-    sampled heading loop β_{n+1} = (1 - k h) β_n is unstable, and ARC's swarm collides on MuJoCo while LQR's
-    (k h = 0.9) does not.  The sampled-loop limit with h = the sensing period (k h ≤ 1) keeps ARC safe.  (Shown
-    without the default tire budget on the robust term, ``mujoco.heading_traction``, which bounds the robust
-    gain's heading acceleration too and also keeps ARC safe here.)"""
+    sampled heading loop β_{n+1} = (1 - k h) β_n is unstable, and ARC's heading errors alternate in sign at
+    1/(2h) = 10 Hz (wheels and tires bound the growth; on MuJoCo 4.0 the swarm also collided, on 4.1 it does
+    not within 20 s) while LQR's (k h = 0.9) do not.  The sampled-loop limit with h = the sensing period
+    (k h ≤ 1) removes the alternation.  (Shown without the default tire budget on the robust term,
+    ``mujoco.heading_traction``, which bounds the robust gain's heading acceleration too and also keeps ARC
+    safe here.)"""
     from icvs_mj.plants.mujoco.realization import heading_loop_period, sampled_gain_limit
 
     held = ["sensing.model=noisy", "sensing.sample_period=0.05", "simulation.horizon=20"]
@@ -322,8 +335,10 @@ def test_a_held_measurement_makes_the_heading_loop_slower_and_the_sampled_gain_l
     assert heading_loop_period(s) == 0.05 and heading_loop_period(load_scenario(PAPER)) == 0.001
     limited = load_scenario(PAPER, [*held, "mujoco.sampled_gain_margin=1"])
     assert sampled_gain_limit(limited) == pytest.approx(1 / 0.05 - 18.0)
-    arc = simulate(s, "mujoco", "arc")
-    assert any(e.kind == "collision" for e in arc.events)
-    assert simulate(s, "mujoco", "lqr").meta["completed"]
-    safe = simulate(limited, "mujoco", "arc")
-    assert safe.meta["completed"] and not any(e.kind == "collision" for e in safe.events)
+    arc, lqr, safe = simulate(s, "mujoco", "arc"), simulate(s, "mujoco", "lqr"), simulate(limited, "mujoco", "arc")
+    for r in (lqr, safe):
+        assert r.meta["completed"] and not any(e.kind == "collision" for e in r.events)
+        assert _alternation_share(r, 0.05) < 0.01
+    assert _alternation_share(arc, 0.05) > 0.05  # measured: 0.14 (LQR and the limited ARC: 0.000)
+    rms = [float(np.sqrt(np.mean(r.arrays["beta"][r.arrays["t"] > 2.0] ** 2))) for r in (arc, safe)]
+    assert rms[0] > 1.5 * rms[1]  # measured: 0.43 against 0.16 rad

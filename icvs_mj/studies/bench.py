@@ -61,7 +61,7 @@ import numpy as np
 
 from icvs_mj.output import fmt
 from icvs_mj.resources import scenario_path
-from icvs_mj.runtime import mujoco_timers_mode, quiet_mujoco_timers, refcounts_mode
+from icvs_mj.runtime import mujoco_timers_mode, numerics_environment, quiet_mujoco_timers, refcounts_mode
 from icvs_mj.scenario import Scenario, load_scenario, scenario_from_dict, scenario_to_dict
 
 #: the paper's 4-vehicle scene, relative to the source tree
@@ -89,6 +89,17 @@ CONTROLLER_WARMUP = 1000
 STATE_SPEED = 0.2  # standard deviation of the random initial velocities (m/s, rad/s) of controller_us
 
 Log = Callable[[str], None]
+
+
+def _cpu_model() -> str | None:
+    """The CPU's model name (``/proc/cpuinfo`` on Linux), for telling benches of two machines apart."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or None
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -507,7 +518,8 @@ def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | No
     res["details"] = details
     res["versions"] = bench_versions()
     res["machine"] = {"platform": platform.platform(), "machine": platform.machine(), "cpu_count": os.cpu_count(),
-                      "python": platform.python_version()}
+                      "python": platform.python_version(), "cpu": _cpu_model(),
+                      "numerics": numerics_environment()}
     res["bench_wall_s"] = time.perf_counter() - started
     return res
 
