@@ -49,13 +49,18 @@ def test_quick_bench_writes_every_key(quick_bench):
     assert {"icvs_mj", "mujoco", "numpy", "scipy", "numba"} <= set(res["versions"])
     assert res["refcounts"] == "atomic" and res["mujoco_timers"] == "on"  # main() leaves the process as it is
     assert _finite(res["mujoco_loop_physics_s"]) and res["mujoco_control_ratio"] > 1
+    # the replay is the run's own physics: same final state, bit for bit, and no more than the loop's wall
+    assert res["details"]["mujoco_replay"]["reproduces_the_run"] is True
+    assert res["details"]["mujoco_replay"]["steps"] == res["details"]["mujoco_closed_loop"]["physics_steps"]
+    assert _finite(res["mujoco_replay_physics_s"]) and res["mujoco_replay_ratio"] > 1
     assert _finite(res["analytic_run_s_n16"]) and res["details"]["analytic_run_n16"]["scenario"] == "formation_ring(16)"
     assert set(res["scaling"]) == {"4", "8"}
     for row in res["scaling"].values():  # the bench's course completes, so its rows time whole runs
         assert row["mujoco_completed"] and row["analytic_completed"], row
         assert _finite(row["mujoco_wall_per_sim_s"]) and _finite(row["analytic_wall_per_sim_s"])
     table = format_table(res)
-    for label in ("mj_step", "compute_into, N = 8", "closed loop / bare physics", "real-time factor", "recording"):
+    for label in ("mj_step", "compute_into, N = 8", "closed loop / bare physics", "closed loop / replayed physics",
+                  "real-time factor", "recording"):
         assert label in table
 
 

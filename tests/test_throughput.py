@@ -178,3 +178,22 @@ def test_physics_model_keeps_a_visual_geom_that_carries_mass():
     body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.1, 0, 0], contype=0, conaffinity=0, mass=2.0)
     model = physics_model(spec)
     assert model.ngeom == spec.compile().ngeom and model.body("marker").mass[0] == pytest.approx(2.0)
+
+
+def test_the_physics_replay_reproduces_the_run_and_only_with_its_own_inputs(paper_scenario):
+    """The bench's baseline for the loop's cost (``icvs_mj.plants.mujoco.replay``): the taped inputs of a
+    paper run (wheel torques, disturbance wrenches, the varied masses of Eq. 69), replayed without the loop,
+    give the run's final state bit for bit; one torque changed by 1e-9 N m for one step does not."""
+    from icvs_mj.plants.mujoco.replay import record_physics_tape, replay_physics
+
+    s = with_horizon(paper_scenario, 2.0)
+    plant = MuJoCoPlant(s)
+    tape = record_physics_tape(plant)
+    assert tape.steps == 2000
+    assert np.ptp(tape.body_mass, axis=0).max() > 0 and np.abs(tape.xfrc).max() > 0  # the inputs do vary
+    mass0 = plant.model.body_mass.copy()
+    wall, same = replay_physics(plant.model, tape)
+    assert same and wall > 0
+    assert np.array_equal(plant.model.body_mass, mass0)  # the model is left as it was
+    tape.ctrl[1000, 0] += 1e-9
+    assert not replay_physics(plant.model, tape)[1]

@@ -15,7 +15,11 @@ Everything is measured in one process (except the numba compile, which needs a f
                            plant does first (untimed); ``mujoco_overhead_ratio`` = closed loop / bare physics;
                            ``mujoco_loop_physics_s`` MuJoCo's own timer of the loop's mj_step calls in one
                            more run with the timers on, and ``mujoco_control_ratio`` = that run's closed loop /
-                           its physics (a moving swarm's physics costs more than the bare steps at rest)
+                           its physics (a moving swarm's physics costs more than the bare steps at rest);
+                           ``mujoco_replay_physics_s`` the run's own physics replayed without the loop (the
+                           same inputs at every step from compiled code, reproducing the run's final state bit
+                           for bit: ``details.mujoco_replay``), and ``mujoco_replay_ratio`` = closed loop /
+                           replay, the loop's own cost on the physics of the same motion
 ``analytic_run_s``         ``meta['integration_wall_time_s']`` of the paper run on the analytic plant at the
                            paper's tolerances, with ``analytic_nfev`` right-hand-side evaluations
 ``realtime_factor``        {N: simulated s per wall s of the MuJoCo closed loop} for ``formation_ring`` N = 4, 32
@@ -320,6 +324,7 @@ def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | No
 
     from icvs_mj.plants.analytic import AnalyticPlant
     from icvs_mj.plants.mujoco.plant import MuJoCoPlant
+    from icvs_mj.plants.mujoco.replay import record_physics_tape, replay_physics
 
     started = time.perf_counter()
     say_ = log or (lambda _msg: None)
@@ -364,7 +369,9 @@ def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | No
     # 3. the paper run on MuJoCo: closed loop vs the same number of bare physics steps, and its recording
     say(f"MuJoCo closed loop, paper, {horizons['mujoco']:g} s x {repeat}")
     _warm_up_plant(MuJoCoPlant, paper)
-    closed, raw, ratio, run_wall = [], [], [], []
+    # the physics of the run's own motion, replayed without the loop (its inputs taped once, untimed)
+    tape = record_physics_tape(mj_plant)
+    closed, raw, ratio, run_wall, replay, replay_ratio, replay_same = [], [], [], [], [], [], []
     result = None
     for _ in range(repeat):
         ctrl = mj_plant.make_controller()
@@ -374,6 +381,10 @@ def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | No
         closed.append(float(result.meta["loop_wall_time_s"]))
         raw.append(time_raw_physics(model, int(result.meta["physics_steps"]), paper.mujoco.settle_time))
         ratio.append(closed[-1] / raw[-1])
+        wall, same = replay_physics(model, tape)
+        replay.append(wall)
+        replay_ratio.append(closed[-1] / wall)
+        replay_same.append(same)
     assert result is not None
     # the loop's own physics, from MuJoCo's timers: in one more run with them on where they are quiet here
     quiet = mujoco_timers_mode() == "quiet"
@@ -388,6 +399,13 @@ def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | No
     res["mujoco_closed_loop_s"], res["mujoco_closed_loop_s_spread"] = _median(closed), _spread(closed)
     res["mujoco_raw_physics_s"], res["mujoco_raw_physics_s_spread"] = _median(raw), _spread(raw)
     res["mujoco_overhead_ratio"], res["mujoco_overhead_ratio_spread"] = _median(ratio), _spread(ratio)
+    res["mujoco_replay_physics_s"], res["mujoco_replay_physics_s_spread"] = _median(replay), _spread(replay)
+    res["mujoco_replay_ratio"], res["mujoco_replay_ratio_spread"] = _median(replay_ratio), _spread(replay_ratio)
+    details["mujoco_replay"] = {"steps": tape.steps, "reproduces_the_run": all(replay_same),
+                                "how": "the closed loop's ctrl, xfrc_applied, body_mass and body_inertia at every "
+                                       "physics step, taped in one untimed run and written back before each "
+                                       "mj_step of a compiled loop (icvs_mj.plants.mujoco.replay)"}
+    del tape
     res["mujoco_loop_physics_s"], res["mujoco_loop_physics_s_spread"] = _median(in_loop), _spread(in_loop)
     res["mujoco_control_ratio"], res["mujoco_control_ratio_spread"] = _median(control), _spread(control)
     physics_steps = int(result.meta["physics_steps"])
@@ -565,6 +583,12 @@ def format_table(result: dict[str, Any]) -> str:
         row("  per physics step", f"{_num(cl['raw_physics_us_per_step'])} us", "")
     row("  closed loop / bare physics", f"{_num(result['mujoco_overhead_ratio'], 3)} x",
         _sp(result.get("mujoco_overhead_ratio_spread"), 3))
+    if result.get("mujoco_replay_physics_s") is not None:
+        same = det.get("mujoco_replay", {}).get("reproduces_the_run")
+        row("  the run's physics replayed without the loop", f"{_num(result['mujoco_replay_physics_s'])} s",
+            _sp(result.get("mujoco_replay_physics_s_spread")))
+        row("  closed loop / replayed physics", f"{_num(result['mujoco_replay_ratio'], 3)} x",
+            _sp(result.get("mujoco_replay_ratio_spread"), 3) + ("" if same else "  (replay DIFFERS from the run)"))
     if result.get("mujoco_loop_physics_s") is not None:
         row("  mj_step inside the closed loop (one run, MuJoCo's timers on)",
             f"{_num(result['mujoco_loop_physics_s'])} s",

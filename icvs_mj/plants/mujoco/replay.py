@@ -1,0 +1,124 @@
+"""The physics of a MuJoCo closed-loop run without the loop: a tape of what the loop handed MuJoCo at each
+physics step, and its replay from compiled code.
+
+The closed loop writes, before every ``mj_step``, the wheel torques (``ctrl``), the disturbance wrenches
+(``xfrc_applied``) and, under mass variation, the chassis' masses and inertias (``body_mass``,
+``body_inertia``, Eq. 69).  ``record_physics_tape`` runs the plant once on its per-step Python loop (bit for
+bit the compiled loop's run: tests/test_throughput.py) and keeps those inputs and the state MuJoCo started
+from; ``replay_physics`` steps a fresh ``MjData`` through the same inputs with nothing else in the loop.  The
+replay reproduces the run's final state bit for bit (``PhysicsTape.replay_matches``), so its wall time is the
+physics of that very motion: the bench's baseline for the loop's own cost (``mujoco_replay_ratio``), where
+bare steps at rest would leave out what a moving swarm's contacts cost.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import mujoco
+import numpy as np
+from numba import njit
+
+from icvs_mj.plants.mujoco.plant import COMPILED_PHYSICS, MuJoCoPlant, mj_step_c
+
+
+@dataclasses.dataclass
+class PhysicsTape:
+    """The inputs of every physics step of one run (rows), the state before the first and after the last."""
+
+    state0: np.ndarray  # mj_getState(mjSTATE_INTEGRATION) before the first step of the run
+    ctrl: np.ndarray  # (steps, nu)
+    xfrc: np.ndarray  # (steps, nbody, 6)
+    body_mass: np.ndarray  # (steps, nbody)
+    body_inertia: np.ndarray  # (steps, nbody, 3)
+    qpos_end: np.ndarray  # after the last step
+    qvel_end: np.ndarray
+
+    @property
+    def steps(self) -> int:
+        return len(self.ctrl)
+
+
+STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+def record_physics_tape(plant: MuJoCoPlant, controller=None) -> PhysicsTape:
+    """Run ``plant`` once (per-step Python loop) and record every physics step's inputs (module docstring)."""
+    m = plant.model
+    n_settle = int(round(plant.scenario.mujoco.settle_time / m.opt.timestep))
+    rows: list[tuple] = []
+    state0 = np.empty(mujoco.mj_stateSize(m, STATE_SPEC))
+    last: list = []
+    calls = [0]
+    step = mujoco.mj_step
+
+    def taping_step(model, data, nstep=1):
+        # the loop steps a control period as one call (nstep = its physics steps); the inputs hold within it
+        for _ in range(nstep):
+            calls[0] += 1
+            if calls[0] > n_settle:  # the settling's steps come first (MuJoCoPlant.run)
+                if not rows:
+                    mujoco.mj_getState(model, data, state0, STATE_SPEC)
+                rows.append((data.ctrl.copy(), data.xfrc_applied.copy(), model.body_mass.copy(),
+                             model.body_inertia.copy()))
+                last[:] = [data]
+            step(model, data)
+
+    compiled = plant.compiled_loop
+    mass0, inertia0 = m.body_mass.copy(), m.body_inertia.copy()
+    plant.compiled_loop = False
+    mujoco.mj_step = taping_step
+    try:
+        plant.run(controller if controller is not None else plant.make_controller())
+    finally:
+        mujoco.mj_step = step
+        plant.compiled_loop = compiled
+        m.body_mass[:], m.body_inertia[:] = mass0, inertia0
+    if not rows:
+        raise RuntimeError("the run took no physics step after settling")
+    d_end = last[0]
+    return PhysicsTape(state0, np.array([r[0] for r in rows]), np.array([r[1] for r in rows]),
+                       np.array([r[2] for r in rows]), np.array([r[3] for r in rows]), d_end.qpos.copy(),
+                       d_end.qvel.copy())
+
+
+@njit(cache=True)
+def _replay(m_ptr, d_ptr, ctrl, xfrc, body_mass, body_inertia, tape_ctrl, tape_xfrc, tape_mass, tape_inertia):
+    for k in range(tape_ctrl.shape[0]):
+        ctrl[:] = tape_ctrl[k]
+        xfrc[:, :] = tape_xfrc[k]
+        body_mass[:] = tape_mass[k]
+        body_inertia[:, :] = tape_inertia[k]
+        mj_step_c(m_ptr, d_ptr)
+
+
+def replay_physics(model, tape: PhysicsTape) -> tuple[float, bool]:
+    """Step a fresh MjData of ``model`` through ``tape`` from compiled code (a Python loop where MuJoCo's
+    library cannot be linked).  Returns (wall seconds of the steps, whether the final qpos and qvel equal the
+    taped run's bit for bit).  The model's masses and inertias are restored afterwards."""
+    d = mujoco.MjData(model)
+    mujoco.mj_setState(model, d, tape.state0, STATE_SPEC)
+    mass0, inertia0 = model.body_mass.copy(), model.body_inertia.copy()
+    try:
+        if COMPILED_PHYSICS:
+            views = (model._address, d._address, d.ctrl, d.xfrc_applied, model.body_mass, model.body_inertia)
+            tapes = (tape.ctrl, tape.xfrc, tape.body_mass, tape.body_inertia)
+            _replay(*views, *[a[:0] for a in tapes])  # compiles (or loads) it; steps nothing
+            t0 = time.perf_counter()
+            _replay(*views, *tapes)
+            wall = time.perf_counter() - t0
+        else:
+            t0 = time.perf_counter()
+            for k in range(tape.steps):
+                d.ctrl[:], d.xfrc_applied[:] = tape.ctrl[k], tape.xfrc[k]
+                model.body_mass[:], model.body_inertia[:] = tape.body_mass[k], tape.body_inertia[k]
+                mujoco.mj_step(model, d)
+            wall = time.perf_counter() - t0
+        same = bool(np.array_equal(d.qpos, tape.qpos_end) and np.array_equal(d.qvel, tape.qvel_end))
+    finally:
+        model.body_mass[:], model.body_inertia[:] = mass0, inertia0
+    return wall, same
+
+
+__all__ = ["PhysicsTape", "record_physics_tape", "replay_physics"]
