@@ -109,9 +109,20 @@ def test_compiled_loop_is_the_python_loop(paper_scenario, realization):
     assert a.meta["physics_steps"] == b.meta["physics_steps"] == 1000
 
 
-@pytest.mark.parametrize(("n", "horizon"), [(4, 3.0), (16, 0.5)])
-def test_vectorized_jacobian_is_the_per_column_one(paper_scenario, n, horizon):
+#: the paper's second obstacle moved to where, sliding down at 0.5 m/s, the swarm meets it within 25 s (at its
+#: t = 0 position the swarm would pass it untouched)
+MOVING_OBSTACLE = {"center": (35.0, 25.0), "velocity": (0.0, -0.5)}
+
+
+@pytest.mark.parametrize(("n", "horizon", "moving"), [(4, 3.0, False), (16, 0.5, False), (4, 25.0, True)])
+def test_vectorized_jacobian_is_the_per_column_one(paper_scenario, n, horizon, moving):
+    """... also with a moving obstacle: a vectorized solver evaluates even its single right-hand sides as one
+    column, and each must see the obstacles where they are at its t."""
     s = with_horizon(paper_scenario if n == 4 else ring_scenario(paper_scenario, n), horizon)
+    if moving:
+        obstacles = list(s.obstacles)
+        obstacles[1] = dataclasses.replace(obstacles[1], **MOVING_OBSTACLE)
+        s = dataclasses.replace(s, obstacles=tuple(obstacles))
     a, b = _runs(AnalyticPlant, s, "vectorized_jacobian", (True, False))
     assert a.meta["completed"] and b.meta["completed"]
     assert a.meta["nfev"] == b.meta["nfev"] > 0

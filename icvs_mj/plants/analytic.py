@@ -197,6 +197,8 @@ class AnalyticPlant:
             move = controller.move_obstacles if controller.obstacle_motion.moving else None
 
             def rhs(t, y):
+                if move is not None:  # a vectorized solver makes every call 2-D, single evaluations too
+                    move(t)
                 if y.ndim == 2:  # (size, k): the entry is compiled for C-contiguous arrays and checks nothing
                     y = np.ascontiguousarray(y, dtype=float)
                     self.nfev += y.shape[1]
@@ -206,8 +208,6 @@ class AnalyticPlant:
                 self.nfev += 1
                 y = np.ascontiguousarray(y, dtype=float)
                 dy = np.empty_like(y)
-                if move is not None:
-                    move(t)
                 kernel(float(t), y, n, law, work, cmd, model, pert, omega, dy)
                 return dy
 
