@@ -227,7 +227,7 @@ def compute_metrics(result: RunResult, scenario: Scenario) -> dict[str, Any]:
         "events": [e.to_dict() for e in result.events],
         "wall_time_s": _f(result.meta.get("wall_time_s", float("nan"))),
     }
-    for key in ("nfev", "solver", "realization"):
+    for key in ("nfev", "solver", "jacobian", "realization"):
         if key in result.meta:
             m[key] = result.meta[key]
     if "W_beta_ctrl_cum" in a:  # MuJoCo: β against the controller's own (regularised) heading reference

@@ -151,6 +151,14 @@ SOLVERS = Registry("solver", {"BDF": "scipy.integrate:BDF", "Radau": "scipy.inte
                    docs={"BDF": "variable-order BDF, the closest to the paper's ode15s", "Radau": "implicit Runge-Kutta",
                          "LSODA": "Adams/BDF switching"})
 
+#: ``simulation.jacobian``: how the analytic plant's implicit solver gets ∂f/∂y (``icvs_mj.plants.analytic``)
+JACOBIANS = Registry("jacobian", {"fd": "fd", "structured": "structured", "sparsity": "sparsity"}, docs={
+    "fd": "scipy's finite differences (num_jac) of every column, the vectorized right-hand side in one call",
+    "structured": "the known blocks exact (q rows, W columns, α columns of LQR), compiled finite differences "
+                  "for the (q, q̇) columns and one grouped column for ARC's α (fused pipelines; a staged one "
+                  "gets fd)",
+    "sparsity": "scipy's finite differences with the known sparsity pattern (grouped columns, sparse LU)"})
+
 #: ``mujoco.integrator``: the name of MuJoCo's ``mjtIntegrator`` member
 INTEGRATORS = Registry("integrator", {"implicitfast": "mjINT_IMPLICITFAST", "euler": "mjINT_EULER",
                                       "rk4": "mjINT_RK4", "implicit": "mjINT_IMPLICIT"})
@@ -207,6 +215,6 @@ QP_SOLVERS = Registry("QP solver", {"daqp": "icvs_mj.pipeline.qp:solve_daqp",
     "clarabel": "interior point, sparse"})
 
 __all__ = ["Registry", "UnknownNameError", "did_you_mean", "CONTROLLERS", "SPACING_PROFILES", "MODEL_VARIANTS",
-           "SOLVERS", "INTEGRATORS", "REALIZATIONS", "ATTRACTIONS", "COHESIONS", "SATURATIONS", "RING_MARGINS",
-           "DISTURBANCE_KINDS", "PLANTS", "SENSING",
+           "SOLVERS", "JACOBIANS", "INTEGRATORS", "REALIZATIONS", "ATTRACTIONS", "COHESIONS", "SATURATIONS",
+           "RING_MARGINS", "DISTURBANCE_KINDS", "PLANTS", "SENSING",
            "COMMUNICATION", "FILTERS", "QP_SOLVERS"]

@@ -35,6 +35,7 @@ from icvs_mj.registry import (
     DISTURBANCE_KINDS,
     FILTERS,
     INTEGRATORS,
+    JACOBIANS,
     MODEL_VARIANTS,
     PLANTS,
     QP_SOLVERS,
@@ -221,6 +222,7 @@ class Simulation:
 
     horizon: float = 60.0
     solver: Annotated[str, SOLVERS] = "BDF"
+    jacobian: Annotated[str, JACOBIANS] = "fd"  # analytic plant: how the solver gets its Jacobian
     rtol: float = 1e-5
     atol: float = 1e-7
     max_step: float = 0.05

@@ -15,6 +15,12 @@ called through its public method and the dynamics are ``plant_rhs``, the same co
 evaluated wherever the solver evaluates the right-hand side: a stage with memory or randomness needs a
 sampled-data treatment on this plant.
 
+The solver's Jacobian (``simulation.jacobian``): ``fd`` is scipy's num_jac over every column, the vectorized
+right-hand side in one compiled call; ``structured`` hands it ∂f/∂y built from what is known of it
+(``structured_jacobian``: the q rows and the W columns exact, compiled differences of the (q, q̇) columns, one
+grouped difference for ARC's α); ``sparsity`` gives scipy that pattern (grouped columns, sparse LU).  Measured
+in docs/performance.md.
+
 The run stops, with an event, when a ring distance reaches the barrier's bound (the arctanh argument
 reaches ±1), when the solver fails, or when the state stops being finite.
 """
@@ -57,7 +63,7 @@ from icvs_mj.plants.base import (
     collision_events,
     samples,
 )
-from icvs_mj.registry import SOLVERS
+from icvs_mj.registry import CONTROLLERS, SOLVERS
 from icvs_mj.result import Event, RunResult
 from icvs_mj.scenario import Scenario
 
@@ -109,6 +115,83 @@ def closed_loop_rhs_columns(t, Y, n, law, work, cmd_buffer, model, pert, omega, 
             DY[r, c] = dy[r]
 
 
+#: how ``structured_jacobian`` treats the α columns: exactly zero (α is constant: LQR, nominal), one grouped
+#: difference (ARC: α_i reaches only vehicle i's τ_r,i and α̇_i), or one difference each (ARC whose β feedback
+#: enters ν, which the barrier's cyclic solve couples across the ring: ``heading_nullspace``)
+ALPHA_CONSTANT, ALPHA_GROUPED, ALPHA_EACH = 0, 1, 2
+#: relative step of the structured Jacobian's forward differences: √eps, scipy's num_jac's starting factor
+JAC_FACTOR = math.sqrt(np.finfo(float).eps)
+
+
+@njit(cache=True, inline="always")
+def fd_step(yc, fc, threshold):
+    """The forward-difference step of one state component: √eps · max(|y_c|, threshold), directed along f_c as
+    scipy's num_jac directs it (toward where the solution goes)."""
+    s = JAC_FACTOR * max(abs(yc), threshold)
+    return -s if fc < 0.0 else s
+
+
+@njit(cache=True)
+def structured_jacobian(t, y, n, law, work, cmd_buffer, model, pert, omega, alpha_columns, threshold,
+                        f, yb, dyb, J):
+    """∂f/∂y of the closed loop at (t, y) into J (size × size) from its structure; f gets f(t, y).
+
+    Exact blocks: the q rows are dq/dt = q̇ (identity on the q̇ columns, zero elsewhere), the W^β and W^d
+    columns are zero (quadratures: nothing reads them), and so are the α columns when α is constant.  The
+    (q, q̇) columns are forward differences, one right-hand side each: every q̈ depends on every vehicle's
+    (q, q̇) through the barrier's cyclic solve (Eq. 30).  ARC's α columns (``alpha_columns``) are one grouped
+    difference (Curtis-Powell-Reid): α_i enters only τ_r,i (Eq. 43) and α̇_i (Eq. 42), so perturbing every α
+    at once changes row i's q̈_i and α̇_i by α_i's step alone.  Returns the number of right-hand sides."""
+    size = y.shape[0]
+    closed_loop_rhs(t, y, n, law, work, cmd_buffer, model, pert, omega, f)
+    for r in range(size):
+        yb[r] = y[r]
+        for c in range(size):
+            J[r, c] = 0.0
+    for r in range(3 * n):
+        J[r, 3 * n + r] = 1.0
+    last = 7 * n if alpha_columns == ALPHA_EACH else 6 * n
+    for c in range(last):
+        yb[c] = y[c] + fd_step(y[c], f[c], threshold)
+        h = yb[c] - y[c]  # the step as represented
+        closed_loop_rhs(t, yb, n, law, work, cmd_buffer, model, pert, omega, dyb)
+        yb[c] = y[c]
+        for r in range(3 * n, size):
+            J[r, c] = (dyb[r] - f[r]) / h
+    calls = 1 + last
+    if alpha_columns == ALPHA_GROUPED:
+        for c in range(6 * n, 7 * n):
+            yb[c] = y[c] + fd_step(y[c], f[c], threshold)
+        closed_loop_rhs(t, yb, n, law, work, cmd_buffer, model, pert, omega, dyb)
+        for i in range(n):
+            c = 6 * n + i
+            h = yb[c] - y[c]
+            for r in range(3 * n + 3 * i, 3 * n + 3 * i + 3):
+                J[r, c] = (dyb[r] - f[r]) / h
+            J[c, c] = (dyb[c] - f[c]) / h
+            yb[c] = y[c]
+        calls += 1
+    return calls
+
+
+def jacobian_pattern(n: int, alpha_columns: int) -> np.ndarray:
+    """The structural nonzeros of ∂f/∂y (``structured_jacobian``), as a boolean (9N × 9N) array for scipy's
+    ``jac_sparsity``: q rows on their q̇; the q̈, α̇, W rows on every (q, q̇); α_i on q̈_i and α̇_i (grouped),
+    on every q̈ and α̇_i (each), or nowhere (constant); the W columns empty."""
+    pattern = np.zeros((9 * n, 9 * n), dtype=bool)
+    pattern[np.arange(3 * n), 3 * n + np.arange(3 * n)] = True
+    pattern[3 * n:, :6 * n] = True
+    for i in range(n):
+        c = 6 * n + i
+        if alpha_columns == ALPHA_GROUPED:
+            pattern[3 * n + 3 * i:3 * n + 3 * i + 3, c] = True
+        elif alpha_columns == ALPHA_EACH:
+            pattern[3 * n:6 * n, c] = True
+        if alpha_columns != ALPHA_CONSTANT:
+            pattern[c, c] = True
+    return pattern
+
+
 @njit(cache=True)
 def ring_margin(y, n, df, ebar):
     """ē - max_k |d_k - d_f| over the ring pairs of the state vector y: > 0 inside the barrier's bounds.
@@ -141,6 +224,16 @@ def nonfinite_event(t: float, y: np.ndarray, n: int) -> Event:
                  vehicle=vehicle, value=None)
 
 
+def alpha_columns(controller: Controller) -> int:
+    """How the α columns of ∂f/∂y look for ``controller`` (``ALPHA_CONSTANT``, ``_GROUPED``, ``_EACH``):
+    α is read only by ARC's τ_r,i and α̇_i (``control_kernel``), and reaches the other vehicles only when the
+    β feedback enters ν (``heading_nullspace``: ν goes through the barrier's coupled solve)."""
+    gains = controller.law.gains
+    if gains.controller != CONTROLLERS["arc"]:
+        return ALPHA_CONSTANT
+    return ALPHA_EACH if gains.heading_nullspace else ALPHA_GROUPED
+
+
 class AnalyticPlant:
     """Integrates the closed loop of the paper's reduced model with a stiff scipy solver."""
 
@@ -148,6 +241,9 @@ class AnalyticPlant:
     #: hand the solver a vectorized right-hand side, so its finite-difference Jacobian is one compiled call
     #: (same numbers bit for bit as one call per column: tests/test_throughput.py); False: one call per column
     vectorized_jacobian = True
+    #: |y_c| below which the structured Jacobian's step stops shrinking (``fd_step``): the states are O(1)
+    #: in SI units (m, rad, m/s, rad/s, α)
+    jacobian_threshold = 1.0
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
@@ -158,10 +254,15 @@ class AnalyticPlant:
             raise ScenarioError("vehicle.payload_position: a payload off the centreline moves the centre of mass "
                                 "sideways, which the reduced model (Eqs. 65-67) cannot represent; run it on mujoco",
                                 field="vehicle.payload_position", value=v.payload_position)
+        sim = scenario.simulation
+        if sim.jacobian == "sparsity" and sim.solver not in ("BDF", "Radau"):
+            raise ScenarioError(f"simulation.jacobian = 'sparsity': {sim.solver} takes no sparsity pattern "
+                                "(BDF and Radau do)", field="simulation.jacobian", value=sim.jacobian)
         self.model = ReducedModel.of(v, scenario.model.variant)
         self.perturbation = Perturbation.from_scenario(scenario.uncertainty, n)
         self.spacing = SpacingProfile.from_scenario(scenario.spacing)
         self.nfev = 0
+        self.jacobian = "fd"  # what the last run's solver used (``jacobian_options``)
 
     def make_controller(self, controller: str | None = None) -> Controller:
         """The paper's controller on the scenario as written (its nominal model is ``[nominal]``)."""
@@ -212,6 +313,24 @@ class AnalyticPlant:
                 return dy
 
             rhs.vectorized = self.vectorized_jacobian
+            if self.scenario.simulation.jacobian == "structured":
+                jkernel = entry_point(structured_jacobian, 0.0, y0, n, law, work, cmd, model, pert, omega,
+                                      ALPHA_GROUPED, 1.0, y0.copy(), y0.copy(), y0.copy(),
+                                      np.empty((y0.size, y0.size)))
+                mode = alpha_columns(controller)
+                threshold = self.jacobian_threshold
+                fbuf = np.empty_like(y0)
+
+                def jac(t, y):
+                    y = np.ascontiguousarray(y, dtype=float)
+                    if move is not None:
+                        move(t)
+                    J = np.empty((y.size, y.size))
+                    self.nfev += jkernel(float(t), y, n, law, work, cmd, model, pert, omega, mode, threshold,
+                                         fbuf, ybuf, dybuf, J)
+                    return J
+
+                rhs.jac = jac
             return rhs
         pipeline.bind(self)
         stages = StageRunner(pipeline, n)
@@ -230,6 +349,24 @@ class AnalyticPlant:
 
         staged_rhs.vectorized = False
         return staged_rhs
+
+    def jacobian_options(self, pipeline: Pipeline, rhs) -> dict:
+        """The solver's Jacobian arguments for ``simulation.jacobian`` (``icvs_mj.registry.JACOBIANS``): none
+        (``fd``: scipy's num_jac), ``jac`` (``structured``; a staged pipeline has none and gets ``fd``) or
+        ``jac_sparsity`` (``sparsity``).  Records which in ``self.jacobian``."""
+        sim = self.scenario.simulation
+        self.jacobian = "fd"
+        if sim.jacobian == "structured" and getattr(rhs, "jac", None) is not None:
+            self.jacobian = "structured"
+            return {"jac": rhs.jac}
+        if sim.jacobian == "sparsity":
+            # a staged pipeline's filter may move any vehicle's τ with any α_i: α_i on every q̈
+            mode = alpha_columns(pipeline.control)
+            if not pipeline.fusable and mode != ALPHA_CONSTANT:
+                mode = ALPHA_EACH
+            self.jacobian = "sparsity"
+            return {"jac_sparsity": jacobian_pattern(self.scenario.n_vehicles, mode)}
+        return {}
 
     def initial_state(self, controller: Controller) -> np.ndarray:
         s = self.scenario
@@ -269,7 +406,8 @@ class AnalyticPlant:
                 try:
                     rhs = self.rhs_function(pipeline)
                     solver = method(rhs, 0.0, ys[0].copy(), sim.horizon, rtol=sim.rtol, atol=sim.atol,
-                                    max_step=sim.max_step, vectorized=getattr(rhs, "vectorized", False))
+                                    max_step=sim.max_step, vectorized=getattr(rhs, "vectorized", False),
+                                    **self.jacobian_options(pipeline, rhs))
                 except SOLVER_ERRORS as exc:
                     status = "solver"
                     events.append(Event(0.0, "solver", f"{sim.solver} could not start: {type(exc).__name__}: {exc}"))
@@ -354,7 +492,8 @@ class AnalyticPlant:
         events += collision_events(s, t, q) + stage_events
         meta = base_meta(s, self.name, pipeline)
         meta.update(completed=status == "completed", status=status, interrupted=status == "interrupted",
-                    solver=sim.solver, nfev=int(self.nfev), integration_wall_time_s=wall, t_end=float(t[-1]))
+                    solver=sim.solver, jacobian=self.jacobian, nfev=int(self.nfev),
+                    integration_wall_time_s=wall, t_end=float(t[-1]))
         if s.terrain:
             meta["terrain_ignored"] = True  # the reduced model has no tires: friction patches do not act here
         return RunResult(arrays, meta, sorted(events, key=lambda e: e.time))
