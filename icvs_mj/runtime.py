@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import hashlib
 import os
 
 from icvs_mj.control.fastcall import plain_refcounts, refcounts_mode
@@ -94,7 +95,10 @@ def numerics_environment() -> dict:
 
     blas = sorted({f"{i.get('internal_api')} {i.get('version')} {i.get('architecture')}"
                    for i in threadpool_info() if i.get("user_api") == "blas"})
+    # a VM may hide features of a CPU it names (e.g. AVX-512), and numba compiles for the features it sees
+    features = numba.config.CPU_FEATURES or llvm.get_host_cpu_features().flatten()
     return {"machine": platform.machine(), "compiled_cpu": numba.config.CPU_NAME or llvm.get_host_cpu_name(),
+            "compiled_features": hashlib.sha256(features.encode()).hexdigest()[:12],
             "blas": blas, "libc": " ".join(platform.libc_ver()), "python": platform.python_version(),
             "mujoco": mujoco.__version__, "numpy": numpy.__version__, "scipy": scipy.__version__,
             "numba": numba.__version__}
