@@ -53,6 +53,7 @@ def test_quick_bench_writes_every_key(quick_bench):
     assert res["details"]["mujoco_replay"]["reproduces_the_run"] is True
     assert res["details"]["mujoco_replay"]["steps"] == res["details"]["mujoco_closed_loop"]["physics_steps"]
     assert _finite(res["mujoco_replay_physics_s"]) and res["mujoco_replay_ratio"] > 1
+    assert res["mujoco_runs_per_core_hour_physics_bound"] > res["mujoco_runs_per_core_hour"]
     assert _finite(res["analytic_run_s_n16"]) and res["details"]["analytic_run_n16"]["scenario"] == "formation_ring(16)"
     assert set(res["scaling"]) == {"4", "8"}
     for row in res["scaling"].values():  # the bench's course completes, so its rows time whole runs

@@ -29,7 +29,9 @@ Everything is measured in one process (except the numba compile, which needs a f
                            ``plant.run``'s own wall time) and ``recording_ratio``; null with
                            ``recording_error`` when :mod:`icvs_mj.recording` is unavailable
 ``mujoco_runs_per_core_hour``  3600 / the paper MuJoCo run's ``plant.run`` wall time (``run_wall_s``) scaled to
-                           a 60 s run (``details.mujoco_runs_per_core_hour``): one run uses one core
+                           a 60 s run (``details.mujoco_runs_per_core_hour``): one run uses one core;
+                           ``mujoco_runs_per_core_hour_physics_bound`` the same with the loop replaced by the
+                           run's replayed physics (what this machine's MuJoCo allows)
 ``analytic_run_s_n16``     ``meta['integration_wall_time_s']`` of 16 vehicles on the analytic plant for 60 s at
                            the paper's tolerances on ``formation_ring(16)``; ``analytic_run_s_n16_paper_guidance``
                            the same on ``ring_scenario(paper, 16)`` under ``family.paper_guidance`` (full bench)
@@ -498,6 +500,11 @@ def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | No
     details["mujoco_runs_per_core_hour"] = {"run_wall_s": res["run_wall_s"], "horizon_s": h,
                                             "what": "3600 / (plant.run wall time x 60 s / horizon): one run on one "
                                                     "core, setup and settling included"}
+    # what this machine's physics alone allows: the replayed physics of the run plus the run's time outside
+    # its loop (setup, settling, results), as if the loop itself cost nothing
+    outside = max(0.0, res["run_wall_s"] - res["mujoco_closed_loop_s"])
+    res["mujoco_runs_per_core_hour_physics_bound"] = 3600.0 / ((res["mujoco_replay_physics_s"] + outside)
+                                                              * PAPER_HORIZON / h)
 
     # 8. scaling with N on the course that completes
     sc_h = QUICK_SCALING_HORIZONS if quick else SCALING_HORIZONS
@@ -617,6 +624,9 @@ def format_table(result: dict[str, Any]) -> str:
         row("  recording / run", f"{_num(result['recording_ratio'], 3)}", "")
     if result.get("mujoco_runs_per_core_hour") is not None:
         row("MuJoCo paper runs per core-hour", f"{_num(result['mujoco_runs_per_core_hour'])}", "")
+        if result.get("mujoco_runs_per_core_hour_physics_bound") is not None:
+            row("  with a loop that cost nothing (replayed physics + the run's setup)",
+                f"{_num(result['mujoco_runs_per_core_hour_physics_bound'])}", "")
     if result.get("analytic_run_s_n16") is not None:
         for key in ("analytic_run_s_n16", "analytic_run_s_n16_paper_guidance"):
             if result.get(key) is None:
