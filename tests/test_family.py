@@ -189,6 +189,24 @@ def test_auto_guidance_is_the_paper_where_the_formation_is_within_d_max(name, ex
         np.testing.assert_array_equal(auto(t, q, qd, alpha).tau, paper(t, q, qd, alpha).tau)
 
 
+@pytest.mark.parametrize("plant", ["analytic", "mujoco"])
+def test_a_run_says_what_auto_guidance_resolved_to(plant):
+    """``meta["guidance"]`` (result.json) names the attraction and the cohesion reach ``auto`` chose for the
+    swarm that ran: the paper's point and every pair for its 4 vehicles, slots and the ring neighbours for
+    six_vehicles (the test above), and explicit settings as written."""
+    from conftest import SCENARIOS
+
+    from icvs_mj.scenario import load_scenario
+
+    cases = [("paper", [], {"attraction": "point", "cohesion_reach": None}),
+             ("six_vehicles", [], {"attraction": "slots", "cohesion_reach": 1}),
+             ("six_vehicles", ["apf.attraction=point", "apf.cohesion=all"], {"attraction": "point",
+                                                                              "cohesion_reach": None})]
+    for name, sets, expected in cases:
+        s = load_scenario(SCENARIOS / f"{name}.toml", [*sets, "simulation.horizon=0.05"])
+        assert simulate(s, plant, "arc").meta["guidance"] == expected, (name, sets)
+
+
 def test_auto_cohesion_reaches_the_ring_separations_inside_d_max():
     """With d̄ = 8 m an 8-ring of 4 m has chords 4, 7.39, 9.66, 10.45 m: ``auto`` keeps Eq. 8's cohesion for ring
     separations 1 and 2 only, and the field is the brute-force sum of Eq. 8 over exactly those pairs."""

@@ -618,7 +618,7 @@ class Controller:
         spacing = SpacingProfile.from_scenario(scenario.spacing)
         df0 = reference_distance(0.0, spacing)[0]
         # apf.attraction / apf.cohesion = auto resolve here, from the swarm size and the spacing profile
-        self.attraction, _ = formation_guidance(scenario.apf, self.n, scenario.spacing)
+        self.attraction, self.cohesion_reach = formation_guidance(scenario.apf, self.n, scenario.spacing)
         slots = formation_slots(self.attraction, scenario.q0(), df0)
         formation = FormationSlots(attraction_heading(0.0, self.reference.table)[0], df0,
                                    float(scenario.apf.slot_turn))

@@ -153,9 +153,14 @@ def budget_event(t: float, limit: float) -> Event:
 
 
 def base_meta(scenario: Scenario, plant: str, pipeline: Pipeline) -> dict:
-    return {"scenario": scenario.name, "plant": plant, "controller": pipeline.control.name,
+    ctrl = pipeline.control
+    # what apf.attraction / apf.cohesion = auto resolved to for this swarm (formation_guidance): the cohesion
+    # acts on ring separations up to cohesion_reach (None: every pair)
+    reach = ctrl.cohesion_reach
+    guidance = {"attraction": ctrl.attraction, "cohesion_reach": None if math.isinf(reach) else int(reach)}
+    return {"scenario": scenario.name, "plant": plant, "controller": ctrl.name,
             "model": scenario.model.variant, "n_vehicles": scenario.n_vehicles,
-            "horizon": scenario.simulation.horizon, "stages": pipeline.describe()}
+            "horizon": scenario.simulation.horizon, "stages": pipeline.describe(), "guidance": guidance}
 
 
 __all__ = ["Plant", "Progress", "as_pipeline", "samples", "CommandLog", "assemble", "collision_events", "base_meta",
