@@ -93,8 +93,13 @@ def numerics_environment() -> dict:
     import scipy.linalg  # noqa: F401  (loads scipy's OpenBLAS, so threadpoolctl sees it)
     from threadpoolctl import threadpool_info
 
+    # numpy's and scipy's own BLAS (what np.linalg and the solver's LU run on), not whatever else another
+    # package of the process happens to load
+    here = (os.path.dirname(numpy.__file__) + ".libs", os.path.dirname(scipy.__file__) + ".libs",
+            os.path.dirname(numpy.__file__), os.path.dirname(scipy.__file__))
     blas = sorted({f"{i.get('internal_api')} {i.get('version')} {i.get('architecture')}"
-                   for i in threadpool_info() if i.get("user_api") == "blas"})
+                   for i in threadpool_info()
+                   if i.get("user_api") == "blas" and str(i.get("filepath", "")).startswith(here)})
     # a VM may hide features of a CPU it names (e.g. AVX-512), and numba compiles for the features it sees
     features = numba.config.CPU_FEATURES or llvm.get_host_cpu_features().flatten()
     return {"machine": platform.machine(), "compiled_cpu": numba.config.CPU_NAME or llvm.get_host_cpu_name(),

@@ -3,7 +3,8 @@
     python tests/record_golden.py            # add a record for this environment
     python tests/record_golden.py --replace  # replace this environment's record
 
-A record holds every metric of the six paper runs (both plants, ARC and LQR, both MuJoCo realizations, the
+Record at a commit whose results are known to be right (before a change, not after it): the test then checks
+the change against them.  A record holds every metric of the six paper runs (both plants, ARC and LQR, both MuJoCo realizations, the
 scenario as shipped) with the environment it was computed in (``icvs_mj.runtime.numerics_environment``:
 MuJoCo's version, the CPU numba compiles for, OpenBLAS's kernels, the C library...).  Records of other
 environments are kept: a result is reproducible to the last bit only where all of these agree, so each
@@ -15,6 +16,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -35,7 +37,14 @@ def case_metrics(case: str) -> dict:
 
     plant, realization, controller = case.split("-")
     s = load_scenario(SCENARIO, [] if realization == "none" else [f"mujoco.realization={realization}"])
-    m = compute_metrics(simulate(s, plant, controller), s)
+    result = simulate(s, plant, controller)
+    # a run cut short by the user or by its wall-time budget is not the run: never record or compare it
+    if result.meta.get("interrupted"):
+        raise KeyboardInterrupt(f"{case} was interrupted")
+    cut = [e for e in result.events if e.kind in ("interrupted", "budget")]
+    if cut:
+        raise RuntimeError(f"{case} was cut short ({cut[0].kind} at t = {cut[0].time:.3f} s): {cut[0].message}")
+    m = compute_metrics(result, s)
     return {k: v for k, v in m.items() if not k.endswith("wall_time_s")}
 
 
@@ -56,17 +65,24 @@ def main(argv=None) -> int:
         print(f"{GOLDEN_PATH} already holds a record of this environment ({same[0]['recorded']}, commit "
               f"{same[0]['commit']}); pass --replace to replace it", file=sys.stderr)
         return 1
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True,
+    try:  # the code that makes the record: "-dirty" when the tree has uncommitted changes
+        commit = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=HERE, capture_output=True,
                                 text=True, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         commit = "unknown"
-    runs = {case: case_metrics(case) for case in CASES}
+    runs = {case: case_metrics(case) for case in CASES}  # an interrupted or cut run raises: nothing written
+    if same:
+        changed = [f"{case}.{k}" for case in CASES for k in sorted(set(runs[case]) | set(same[0]["runs"][case]))
+                   if runs[case].get(k) != same[0]["runs"][case].get(k)]
+        print(f"replacing the record of {same[0]['recorded']} (commit {same[0]['commit']}); changed: "
+              f"{', '.join(changed) if changed else 'nothing'}")
     records = [r for r in records if r["environment"] != env]
     records.append({"environment": env, "recorded": datetime.date.today().isoformat(), "commit": commit,
                     "runs": runs})
     GOLDEN_PATH.parent.mkdir(parents=True, exist_ok=True)
-    GOLDEN_PATH.write_text(json.dumps({"note": __doc__.splitlines()[0], "records": records}, indent=1) + "\n")
+    tmp = GOLDEN_PATH.with_suffix(".json.tmp")  # written whole, then renamed: an old record is never half lost
+    tmp.write_text(json.dumps({"note": __doc__.splitlines()[0], "records": records}, indent=1) + "\n")
+    os.replace(tmp, GOLDEN_PATH)
     print(f"recorded {len(runs)} runs for {env} in {GOLDEN_PATH}")
     return 0
 

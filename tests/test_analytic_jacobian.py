@@ -113,6 +113,7 @@ def test_alpha_columns_are_differenced_one_by_one_when_they_reach_the_ring(paper
     qdd_alpha = J[3 * n:6 * n, 6 * n:7 * n]
     own = np.kron(np.eye(n), np.ones((3, 1))).astype(bool)
     assert np.any(qdd_alpha[~own] != 0)  # α_i moves the other vehicles' q̈: grouping would be wrong
+    assert np.all(jacobian_pattern(n, ALPHA_EACH) | (J == 0))  # and the sparsity route's pattern holds it
 
 
 @pytest.mark.parametrize("controller", ["arc", "lqr"])
@@ -177,7 +178,9 @@ def test_structured_run_gives_the_finite_difference_runs_metrics(paper_scenario,
     """Issue 15: "The analytic plant with the Jacobian gives the metrics of the finite-difference run within
     the solver's tolerance, for N = 4 and 16" (``_metric_tolerance``).  N = 4 is the paper's course with its
     obstacles; N = 16 the bench's ``formation_ring``.  (The paper's guidance folds a 16-ring along a path
-    that two finite-difference runs differing in rounding alone do not share: docs/performance.md.)"""
+    that two finite-difference runs differing in rounding alone do not share: docs/performance.md.)  An
+    implicit solver's answer does not depend on its Jacobian's accuracy, only its cost does, so this checks
+    the issue's requirement, not the Jacobian: the two tests above do that."""
     base = with_horizon(paper_scenario, horizon) if n == 4 else formation_ring(n, horizon)
     metrics = {}
     for jacobian in ("fd", "structured"):

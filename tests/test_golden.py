@@ -31,8 +31,8 @@ def _missing_record() -> str:
     where = "no records" if nearest is None else (
         "nearest record differs in " + ", ".join(f"{k} ({nearest['environment'].get(k)!r} there, "
                                                  f"{ENV.get(k)!r} here)" for k in differences(nearest)))
-    return f"no golden record for this numerics environment: {where}; record one with " \
-           "`python tests/record_golden.py`"
+    return f"no golden record for this numerics environment: {where}; record one at a known-good commit " \
+           "(`python tests/record_golden.py`), then test the change against it"
 
 
 def _compare(expected, actual, path):

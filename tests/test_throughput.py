@@ -208,3 +208,13 @@ def test_the_physics_replay_reproduces_the_run_and_only_with_its_own_inputs(pape
     assert np.array_equal(plant.model.body_mass, mass0)  # the model is left as it was
     tape.ctrl[1000, 0] += 1e-9
     assert not replay_physics(plant.model, tape)[1]
+    # a moving obstacle is a mocap body the loop places every step: taped and replayed too
+    from conftest import SCENARIOS
+
+    from icvs_mj.scenario import load_scenario
+
+    moving = load_scenario(SCENARIOS / "paper.toml", ["obstacles[0].velocity=[-0.5, 0.0]", "simulation.horizon=1"])
+    mplant = MuJoCoPlant(moving)
+    mtape = record_physics_tape(mplant)
+    assert mtape.mocap_pos.shape[1] == 1 and np.ptp(mtape.mocap_pos[:, 0, 0]) == pytest.approx(0.5, rel=0.01)
+    assert replay_physics(mplant.model, mtape)[1]

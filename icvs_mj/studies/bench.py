@@ -625,8 +625,10 @@ def format_table(result: dict[str, Any]) -> str:
     if result.get("mujoco_runs_per_core_hour") is not None:
         row("MuJoCo paper runs per core-hour", f"{_num(result['mujoco_runs_per_core_hour'])}", "")
         if result.get("mujoco_runs_per_core_hour_physics_bound") is not None:
+            same = det.get("mujoco_replay", {}).get("reproduces_the_run")
             row("  with a loop that cost nothing (replayed physics + the run's setup)",
-                f"{_num(result['mujoco_runs_per_core_hour_physics_bound'])}", "")
+                f"{_num(result['mujoco_runs_per_core_hour_physics_bound'])}",
+                "" if same else "(replay DIFFERS from the run)")
     if result.get("analytic_run_s_n16") is not None:
         for key in ("analytic_run_s_n16", "analytic_run_s_n16_paper_guidance"):
             if result.get(key) is None:

@@ -2,8 +2,8 @@
 physics step, and its replay from compiled code.
 
 The closed loop writes, before every ``mj_step``, the wheel torques (``ctrl``), the disturbance wrenches
-(``xfrc_applied``) and, under mass variation, the chassis' masses and inertias (``body_mass``,
-``body_inertia``, Eq. 69).  ``record_physics_tape`` runs the plant once on its per-step Python loop (bit for
+(``xfrc_applied``), the moving obstacles' positions (``mocap_pos``) and, under mass variation, the chassis'
+masses and inertias (``body_mass``, ``body_inertia``, Eq. 69).  ``record_physics_tape`` runs the plant once on its per-step Python loop (bit for
 bit the compiled loop's run: tests/test_throughput.py) and keeps those inputs and the state MuJoCo started
 from; ``replay_physics`` steps a fresh ``MjData`` through the same inputs with nothing else in the loop.  The
 replay reproduces the run's final state bit for bit (``PhysicsTape.replay_matches``), so its wall time is the
@@ -32,6 +32,7 @@ class PhysicsTape:
     xfrc: np.ndarray  # (steps, nbody, 6)
     body_mass: np.ndarray  # (steps, nbody)
     body_inertia: np.ndarray  # (steps, nbody, 3)
+    mocap_pos: np.ndarray  # (steps, nmocap, 3): the moving obstacles
     qpos_end: np.ndarray  # after the last step
     qvel_end: np.ndarray
 
@@ -61,7 +62,7 @@ def record_physics_tape(plant: MuJoCoPlant, controller=None) -> PhysicsTape:
                 if not rows:
                     mujoco.mj_getState(model, data, state0, STATE_SPEC)
                 rows.append((data.ctrl.copy(), data.xfrc_applied.copy(), model.body_mass.copy(),
-                             model.body_inertia.copy()))
+                             model.body_inertia.copy(), data.mocap_pos.copy()))
                 last[:] = [data]
             step(model, data)
 
@@ -78,18 +79,19 @@ def record_physics_tape(plant: MuJoCoPlant, controller=None) -> PhysicsTape:
     if not rows:
         raise RuntimeError("the run took no physics step after settling")
     d_end = last[0]
-    return PhysicsTape(state0, np.array([r[0] for r in rows]), np.array([r[1] for r in rows]),
-                       np.array([r[2] for r in rows]), np.array([r[3] for r in rows]), d_end.qpos.copy(),
+    return PhysicsTape(state0, *(np.array([r[k] for r in rows]) for k in range(5)), d_end.qpos.copy(),
                        d_end.qvel.copy())
 
 
 @njit(cache=True)
-def _replay(m_ptr, d_ptr, ctrl, xfrc, body_mass, body_inertia, tape_ctrl, tape_xfrc, tape_mass, tape_inertia):
+def _replay(m_ptr, d_ptr, ctrl, xfrc, body_mass, body_inertia, mocap, tape_ctrl, tape_xfrc, tape_mass,
+            tape_inertia, tape_mocap):
     for k in range(tape_ctrl.shape[0]):
         ctrl[:] = tape_ctrl[k]
         xfrc[:, :] = tape_xfrc[k]
         body_mass[:] = tape_mass[k]
         body_inertia[:, :] = tape_inertia[k]
+        mocap[:, :] = tape_mocap[k]
         mj_step_c(m_ptr, d_ptr)
 
 
@@ -102,8 +104,9 @@ def replay_physics(model, tape: PhysicsTape) -> tuple[float, bool]:
     mass0, inertia0 = model.body_mass.copy(), model.body_inertia.copy()
     try:
         if COMPILED_PHYSICS:
-            views = (model._address, d._address, d.ctrl, d.xfrc_applied, model.body_mass, model.body_inertia)
-            tapes = (tape.ctrl, tape.xfrc, tape.body_mass, tape.body_inertia)
+            views = (model._address, d._address, d.ctrl, d.xfrc_applied, model.body_mass, model.body_inertia,
+                     d.mocap_pos)
+            tapes = (tape.ctrl, tape.xfrc, tape.body_mass, tape.body_inertia, tape.mocap_pos)
             _replay(*views, *[a[:0] for a in tapes])  # compiles (or loads) it; steps nothing
             t0 = time.perf_counter()
             _replay(*views, *tapes)
@@ -111,7 +114,7 @@ def replay_physics(model, tape: PhysicsTape) -> tuple[float, bool]:
         else:
             t0 = time.perf_counter()
             for k in range(tape.steps):
-                d.ctrl[:], d.xfrc_applied[:] = tape.ctrl[k], tape.xfrc[k]
+                d.ctrl[:], d.xfrc_applied[:], d.mocap_pos[:] = tape.ctrl[k], tape.xfrc[k], tape.mocap_pos[k]
                 model.body_mass[:], model.body_inertia[:] = tape.body_mass[k], tape.body_inertia[k]
                 mujoco.mj_step(model, d)
             wall = time.perf_counter() - t0

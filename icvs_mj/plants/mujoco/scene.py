@@ -179,8 +179,8 @@ def build_scene(
         pos=[center[0], center[1], 0.0],
         size=[half[0], half[1], 1.0],
         friction=[floor_friction, 0.005, 0.0001],
-        solref=tire[0],
-        solimp=tire[1],
+        solref=list(tire[0]),
+        solimp=list(tire[1]),
         material="grid",
         contype=FLOOR_BITS[0],
         conaffinity=FLOOR_BITS[1],
@@ -221,7 +221,7 @@ def build_scene(
         wb.add_geom(name=TERRAIN.format(k), type=mujoco.mjtGeom.mjGEOM_BOX,
                     pos=[float(c[0]), float(c[1]), TERRAIN_RISE - TERRAIN_THICKNESS / 2],
                     size=[hx, hy, TERRAIN_THICKNESS / 2], friction=[mu, 0.005, 0.0001],
-                    solref=tire[0], solimp=tire[1], rgba=[0.55, 0.45, 0.30, 1.0])
+                    solref=list(tire[0]), solimp=list(tire[1]), rgba=[0.55, 0.45, 0.30, 1.0])
 
     for act in spec.actuators:
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
@@ -232,7 +232,7 @@ def build_scene(
 
 
 @functools.cache
-def tire_compliance() -> tuple[list[float], list[float]]:
+def tire_compliance() -> tuple[tuple[float, ...], tuple[float, ...]]:
     """(solref, solimp) of the vehicle's wheel contact geoms in ``models/vehicle.xml``, which the scene gives
     the ground too (module docstring)."""
     spec = mujoco.MjSpec.from_file(str(vehicle_spec_path()))
@@ -241,7 +241,7 @@ def tire_compliance() -> tuple[list[float], list[float]]:
     if len(refs) != 1 or len(imps) != 1:
         raise ValueError(f"the wheel contact geoms {WHEEL_GEOMS} must share one solref and solimp; "
                          f"got {sorted(refs)} and {sorted(imps)}")
-    return list(refs.pop()), list(imps.pop())
+    return refs.pop(), imps.pop()
 
 
 CASTER = "caster"
