@@ -721,6 +721,10 @@ def reference_distance0(spacing: Spacing) -> float:
 
 
 def _check_sections(s: Scenario, source: str) -> None:
+    # Simulation: scipy takes a sparsity pattern only in its BDF and Radau
+    if s.simulation.jacobian == "sparsity" and s.simulation.solver not in ("BDF", "Radau"):
+        raise _err(source, "simulation.jacobian", f"'sparsity' needs simulation.solver BDF or Radau "
+                   f"({s.simulation.solver} takes no sparsity pattern)", s.simulation.jacobian)
     # Vehicles
     n = s.n_vehicles
     if n < 3:

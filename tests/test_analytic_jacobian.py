@@ -213,6 +213,11 @@ def test_a_staged_pipeline_or_lsoda_is_told_apart():
     plant = AnalyticPlant(s)
     r = plant.run(plant.make_controller())
     assert r.meta["completed"] and r.meta["jacobian"] == "fd"
+    # refused when the scenario loads (naming the field), and by the plant for a scenario built in code
+    with pytest.raises(ScenarioError, match="simulation.jacobian: 'sparsity' needs .*LSODA takes no sparsity") as e:
+        load_scenario(SCENARIOS / "paper.toml", ["simulation.solver=LSODA", "simulation.jacobian=sparsity"])
+    assert e.value.field == "simulation.jacobian"
+    lsoda = load_scenario(SCENARIOS / "paper.toml", ["simulation.solver=LSODA"])
     with pytest.raises(ScenarioError, match="LSODA takes no sparsity pattern"):
-        AnalyticPlant(load_scenario(SCENARIOS / "paper.toml", ["simulation.solver=LSODA",
-                                                              "simulation.jacobian=sparsity"]))
+        AnalyticPlant(dataclasses.replace(lsoda, simulation=dataclasses.replace(lsoda.simulation,
+                                                                                 jacobian="sparsity")))
