@@ -653,7 +653,12 @@ def format_table(result: dict[str, Any]) -> str:
             f"median [min, max])  " + " ".join(f"{k} {v[k]}" for k in ("icvs_mj", "mujoco", "numpy", "scipy", "numba")
                                                 if k in v)
             + f"  numba refcounts {result.get('refcounts', 'atomic')}, MuJoCo timers {result.get('mujoco_timers', 'on')}")
-    lines = [head, "-" * min(110, len(head))]
+    machine = result.get("machine") or {}
+    numerics = machine.get("numerics") or {}
+    if machine:  # figures of two machines do not compare: say which one this is
+        head += (f"\non {machine.get('cpu') or machine.get('machine')} ({machine.get('cpu_count')} cores; numba "
+                 f"compiles for {numerics.get('compiled_cpu', '?')})")
+    lines = [head, "-" * min(110, max(len(h) for h in head.splitlines()))]
     lines += [f"{a.ljust(w0)}  {b.rjust(w1)}  {c}".rstrip() for a, b, c in rows]
     if scaling:
         lines += ["", format_scaling(scaling)]
