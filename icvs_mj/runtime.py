@@ -95,8 +95,7 @@ def numerics_environment() -> dict:
 
     # numpy's and scipy's own BLAS (what np.linalg and the solver's LU run on), not whatever else another
     # package of the process happens to load
-    here = (os.path.dirname(numpy.__file__) + ".libs", os.path.dirname(scipy.__file__) + ".libs",
-            os.path.dirname(numpy.__file__), os.path.dirname(scipy.__file__))
+    here = (os.path.dirname(numpy.__file__), os.path.dirname(scipy.__file__))  # also numpy.libs, scipy.libs
     blas = sorted({f"{i.get('internal_api')} {i.get('version')} {i.get('architecture')}"
                    for i in threadpool_info()
                    if i.get("user_api") == "blas" and str(i.get("filepath", "")).startswith(here)})

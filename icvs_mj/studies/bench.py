@@ -404,8 +404,8 @@ def run_bench(quick: bool = False, repeat: int = 3, *, scenario: str | Path | No
     res["mujoco_replay_physics_s"], res["mujoco_replay_physics_s_spread"] = _median(replay), _spread(replay)
     res["mujoco_replay_ratio"], res["mujoco_replay_ratio_spread"] = _median(replay_ratio), _spread(replay_ratio)
     details["mujoco_replay"] = {"steps": tape.steps, "reproduces_the_run": all(replay_same),
-                                "how": "the closed loop's ctrl, xfrc_applied, body_mass and body_inertia at every "
-                                       "physics step, taped in one untimed run and written back before each "
+                                "how": "the closed loop's ctrl, xfrc_applied, mocap_pos, body_mass and body_inertia "
+                                       "at every physics step, taped in one untimed run and written back before each "
                                        "mj_step of a compiled loop (icvs_mj.plants.mujoco.replay)"}
     del tape
     res["mujoco_loop_physics_s"], res["mujoco_loop_physics_s_spread"] = _median(in_loop), _spread(in_loop)

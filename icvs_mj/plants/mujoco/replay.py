@@ -3,12 +3,12 @@ physics step, and its replay from compiled code.
 
 The closed loop writes, before every ``mj_step``, the wheel torques (``ctrl``), the disturbance wrenches
 (``xfrc_applied``), the moving obstacles' positions (``mocap_pos``) and, under mass variation, the chassis'
-masses and inertias (``body_mass``, ``body_inertia``, Eq. 69).  ``record_physics_tape`` runs the plant once on its per-step Python loop (bit for
-bit the compiled loop's run: tests/test_throughput.py) and keeps those inputs and the state MuJoCo started
-from; ``replay_physics`` steps a fresh ``MjData`` through the same inputs with nothing else in the loop.  The
-replay reproduces the run's final state bit for bit (``PhysicsTape.replay_matches``), so its wall time is the
-physics of that very motion: the bench's baseline for the loop's own cost (``mujoco_replay_ratio``), where
-bare steps at rest would leave out what a moving swarm's contacts cost.
+masses and inertias (``body_mass``, ``body_inertia``, Eq. 69).  ``record_physics_tape`` runs the plant once
+on its per-step Python loop (bit for bit the compiled loop's run: tests/test_throughput.py) and keeps those
+inputs and the state MuJoCo started from; ``replay_physics`` steps a fresh ``MjData`` through the same inputs
+with nothing else in the loop and says whether it ended in the run's final state bit for bit.  When it did,
+its wall time is the physics of that very motion: the bench's baseline for the loop's own cost
+(``mujoco_replay_ratio``), where bare steps at rest would leave out what a moving swarm's contacts cost.
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ def record_physics_tape(plant: MuJoCoPlant, controller=None) -> PhysicsTape:
     n_settle = int(round(plant.scenario.mujoco.settle_time / m.opt.timestep))
     rows: list[tuple] = []
     state0 = np.empty(mujoco.mj_stateSize(m, STATE_SPEC))
-    last: list = []
+    run_data: list = []  # the run's MjData, seen at its first step after settling
     calls = [0]
     step = mujoco.mj_step
 
@@ -61,9 +61,9 @@ def record_physics_tape(plant: MuJoCoPlant, controller=None) -> PhysicsTape:
             if calls[0] > n_settle:  # the settling's steps come first (MuJoCoPlant.run)
                 if not rows:
                     mujoco.mj_getState(model, data, state0, STATE_SPEC)
+                    run_data.append(data)
                 rows.append((data.ctrl.copy(), data.xfrc_applied.copy(), model.body_mass.copy(),
                              model.body_inertia.copy(), data.mocap_pos.copy()))
-                last[:] = [data]
             step(model, data)
 
     compiled = plant.compiled_loop
@@ -78,7 +78,7 @@ def record_physics_tape(plant: MuJoCoPlant, controller=None) -> PhysicsTape:
         m.body_mass[:], m.body_inertia[:] = mass0, inertia0
     if not rows:
         raise RuntimeError("the run took no physics step after settling")
-    d_end = last[0]
+    d_end = run_data[0]  # after the run: its final state
     return PhysicsTape(state0, *(np.array([r[k] for r in rows]) for k in range(5)), d_end.qpos.copy(),
                        d_end.qvel.copy())
 
