@@ -47,6 +47,8 @@ import math
 import numpy as np
 from numba import njit
 
+from icvs_mj.control.fastcall import kernel
+
 
 @njit(cache=True, inline="always")
 def pair_kinematics(c, cd, k, j):
@@ -72,7 +74,7 @@ def clamp_eta(eta, eta_max):
     return eta, 0
 
 
-@njit(cache=True)
+@kernel
 def ring_barrier(c: np.ndarray, cd: np.ndarray, df: float, dfd: float, ebar: float, eta_max: float,
                  d: np.ndarray, u: np.ndarray, ddot: np.ndarray, kappa: np.ndarray, xi: np.ndarray,
                  xid: np.ndarray, dxi: np.ndarray, ddxi: np.ndarray, edot: np.ndarray) -> int:
@@ -110,7 +112,7 @@ def heading_margin(dpsi: float, eps: float):
     return sig, sig1, sig2
 
 
-@njit(cache=True)
+@kernel
 def ring_barrier_heading(q: np.ndarray, qd: np.ndarray, df: float, dfd: float, dfdd: float, ebar: float,
                          L: float, eps: float, eta_max: float, d: np.ndarray, row_k: np.ndarray,
                          row_j: np.ndarray, h1_rest: np.ndarray, xi: np.ndarray, xid: np.ndarray,
@@ -153,7 +155,7 @@ def ring_barrier_heading(q: np.ndarray, qd: np.ndarray, df: float, dfd: float, d
     return clamped
 
 
-@njit(cache=True)
+@kernel
 def cyclic_solve(diag: np.ndarray, off: np.ndarray, rhs: np.ndarray, x: np.ndarray, work: np.ndarray):
     """Solve the symmetric cyclic tridiagonal system A x = rhs (N ≥ 3) in O(N) (Sherman-Morrison).
 
@@ -207,7 +209,7 @@ def add_rows_transpose(nu, lam, row_k, row_j, mu):
         mu[j, 1] -= lam[k] * row_j[k, 1]
 
 
-@njit(cache=True)
+@kernel
 def transformed_constraint_input(u: np.ndarray, kappa: np.ndarray, xi: np.ndarray, xid: np.ndarray,
                                  dxi: np.ndarray, ddxi: np.ndarray, edot: np.ndarray, dfdd: float,
                                  gamma_p: np.ndarray, nu: np.ndarray, Kp: float, Kd: float,
@@ -237,7 +239,7 @@ def transformed_constraint_input(u: np.ndarray, kappa: np.ndarray, xi: np.ndarra
     add_rows_transpose(nu, lam, u, u, mu)
 
 
-@njit(cache=True)
+@kernel
 def transformed_constraint_input_rows(row_k: np.ndarray, row_j: np.ndarray, h1_rest: np.ndarray, xi: np.ndarray,
                                       xid: np.ndarray, dxi: np.ndarray, gamma_p: np.ndarray, nu: np.ndarray,
                                       Kp: float, Kd: float, mu: np.ndarray, h1: np.ndarray, work: np.ndarray):

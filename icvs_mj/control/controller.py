@@ -36,7 +36,7 @@ from icvs_mj.control.barrier import (
     transformed_constraint_input,
     transformed_constraint_input_rows,
 )
-from icvs_mj.control.fastcall import entry_point
+from icvs_mj.control.fastcall import entry_point, kernel
 from icvs_mj.control.guidance import (
     APFGains,
     FormationSlots,
@@ -241,7 +241,7 @@ def command_size(n: int) -> int:
     return 22 * n + 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def command_views(buf, n):
     """The :class:`Command` of N vehicles as views of ``buf`` (length ``command_size(n)``), in field order."""
     tau, k = take(buf, 0, 3 * n)
@@ -308,7 +308,7 @@ def work_size(n: int) -> int:
     return 7 + 56 * n
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def work_views(buf, n):
     """The :class:`ControlWork` of N vehicles as views of ``buf`` (length ``work_size(n)``), in field order."""
     pa, k = take(buf, 0, 2)
@@ -377,7 +377,7 @@ def barrier_input(heading_bound, work, xi, xid, dxi, dfdd, gamma_p, nu, Kp, Kd, 
                                      Kd, mu, work.h1, work.solve)
 
 
-@njit(cache=True)
+@kernel
 def control_kernel(t, q, qd, alpha, law, scratch, out_buffer):
     """One evaluation of the controller for all N vehicles: inputs q, qd (N, 3), alpha (N,), the
     :class:`ControlLaw` ``law``; outputs written in place into the :class:`Command` whose ``buffer`` is

@@ -12,6 +12,32 @@ from __future__ import annotations
 
 import numba
 
+#: every dispatcher made by ``kernel`` (tests/test_kernels.py checks what they return)
+KERNELS: list = []
+
+
+def kernel(func=None, **options):
+    """``numba.njit(cache=True)`` for a compiled kernel of the hot paths, compiled without numba's reference
+    counts (its ``_nrt=False`` option).
+
+    A compiled call takes a reference-count increment and decrement on every array it is handed and on every
+    view it makes (a NamedTuple field, a slice, a reshape).  In the MuJoCo loop these were a quarter of the
+    loop's own time, more than all of its trigonometry (docs/performance.md, "Fourth round").  A kernel owns
+    no memory: it allocates nothing and only reads and writes arrays its caller owns for the whole call, so
+    those counts guard nothing.  That is the rule for using this decorator: **no allocation** (numba refuses
+    to compile one without its runtime) and **no array in what it returns** (an array handed back without
+    its count would be freed under its new owner; tests/test_kernels.py checks every compiled kernel's return
+    type).  Functions called from a kernel that return views must be inlined (``inline="always"``) so that
+    they are compiled as part of the kernel.  Calls in and out of reference-counted code balance as before:
+    each side counts what it holds."""
+
+    def wrap(f):
+        dispatcher = numba.njit(cache=True, _nrt=False, **options)(f)
+        KERNELS.append(dispatcher)
+        return dispatcher
+
+    return wrap if func is None else wrap(func)
+
 
 def entry_point(dispatcher, *args):
     """The compiled entry of ``dispatcher`` for the types of ``args`` (compiled, or loaded from the on-disk

@@ -45,6 +45,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from icvs_mj.control.fastcall import kernel
+
 
 class APFGains(NamedTuple):
     """The potential field of Eqs. 5-8 (Table 3): gains and the distance bounds, m."""
@@ -139,7 +141,7 @@ def formation_slots(kind: str, poses: np.ndarray, df0: float) -> np.ndarray:
     raise ValueError(f"unknown attraction {kind!r}")
 
 
-@njit(cache=True)
+@kernel
 def formation_targets(pa, pad, dpsi, dpsid, sigma, sigmad, slots, tgt, tgtd):
     """Each vehicle's attraction target and its velocity, (N, 2) each: p_a itself when ``slots`` is empty
     (the paper), else p_a + σ R(Δψ) s_i and ṗ_a + σ̇ R s_i + σ Δψ̇ (R s_i)⊥ (module docstring)."""
@@ -209,7 +211,7 @@ def apf_guidance(p: np.ndarray, pd: np.ndarray, pa: np.ndarray, pad: np.ndarray,
     apf_guidance_to(p, pd, tgt, tgtd, np.zeros(2), np.zeros(2), obstacles, apf, f, fd, obstacle_velocity)
 
 
-@njit(cache=True)
+@kernel
 def apf_guidance_to(p: np.ndarray, pd: np.ndarray, tgt: np.ndarray, tgtd: np.ndarray, pad: np.ndarray,
                     padd: np.ndarray, obstacles: np.ndarray, apf: APFGains, f: np.ndarray, fd: np.ndarray,
                     obstacle_velocity: np.ndarray | None = None):

@@ -20,6 +20,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from icvs_mj.control.fastcall import kernel
 from icvs_mj.registry import DISTURBANCE_KINDS, MODEL_VARIANTS
 
 
@@ -139,7 +140,7 @@ def variation_factors(t: float, pert: Perturbation):
     return 1.0 + pert.mass_variation * s, 1.0 + pert.inertia_variation * s
 
 
-@njit(cache=True)
+@kernel
 def disturbance(t: float, pert: Perturbation, out: np.ndarray):
     """Table 2: Ω_i(t) = amplitude_ic · (sin|cos)(frequency t + phase_ic), world-frame [Ωx, Ωy, Ωψ]; out (N, 3)."""
     w = pert.disturbance_frequency * t
@@ -156,7 +157,7 @@ def disturbance(t: float, pert: Perturbation, out: np.ndarray):
                 out[i, k] = amplitude[i, k] * (c if is_cos[i, k] else s)
 
 
-@njit(cache=True)
+@kernel
 def reduced_accelerations(q: np.ndarray, qd: np.ndarray, tau: np.ndarray, model: ReducedModel, km: float,
                           ki: float, extra: np.ndarray, out: np.ndarray):
     """q̈ = M⁻¹(τ + Ω - C q̇) for every vehicle (Eq. 23) with m = km m̄ and I = ki Ī (Eq. 69's factors, 1 for

@@ -12,7 +12,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+
+from icvs_mj.control.fastcall import kernel
 
 
 class ObstacleMotion(NamedTuple):
@@ -52,7 +53,7 @@ class ObstacleMotion(NamedTuple):
         return out
 
 
-@njit(cache=True)
+@kernel
 def obstacle_state(t, motion, pos, vel):
     """Positions and velocities (N_o, 2) of every obstacle at time t."""
     path, cum, speed, velocity = motion.path, motion.cum, motion.speed, motion.velocity

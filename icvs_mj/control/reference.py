@@ -18,6 +18,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from icvs_mj.control.fastcall import kernel
+
 
 @njit(cache=True, inline="always")
 def _polyval(c: np.ndarray, x: float) -> float:
@@ -51,7 +53,7 @@ class ReferenceTable(NamedTuple):
     dcoeffs: np.ndarray
 
 
-@njit(cache=True)
+@kernel
 def attraction_point(t: float, ref: ReferenceTable):
     """p_a(t) and ṗ_a(t) = speed · unit tangent (zero once the end is reached).  Returns (px, py, vx, vy)."""
     speed, length, ds, xs, dxs, coeffs, dcoeffs = ref
@@ -92,7 +94,7 @@ def attraction_points(t, ref: ReferenceTable, out):
     return out
 
 
-@njit(cache=True)
+@kernel
 def attraction_heading(t: float, ref: ReferenceTable):
     """The curve's tangent angle at p_a(t), ψ_ref = atan(y'(x)), and ψ̇_ref = y'' ẋ/(1 + y'²) with
     ẋ = v/√(1 + y'²) (0 once p_a is at rest).  Returns (ψ_ref, ψ̇_ref)."""

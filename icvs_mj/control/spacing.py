@@ -7,6 +7,7 @@ from typing import NamedTuple
 
 from numba import njit
 
+from icvs_mj.control.fastcall import kernel
 from icvs_mj.registry import SPACING_PROFILES
 
 
@@ -26,7 +27,7 @@ class SpacingProfile(NamedTuple):
                    float(spacing.frequency), float(spacing.rate))
 
 
-@njit(cache=True)
+@kernel
 def reference_distance(t: float, sp: SpacingProfile):
     """(d_f, ḋ_f, d̈_f) at time t.
 

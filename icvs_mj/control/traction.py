@@ -32,6 +32,8 @@ import math
 import numpy as np
 from numba import njit
 
+from icvs_mj.control.fastcall import kernel
+
 #: layout of the traction constants array (``traction_constants``)
 T_RL, T_RR, T_M, T_ELL, T_IC, T_R, T_LW, T_JW, T_STALL, T_W0, T_L = range(11)
 TRACTION_SIZE = 11
@@ -101,7 +103,7 @@ def _linear_max(u0, u1, lo, hi):
     return math.inf
 
 
-@njit(cache=True)
+@kernel
 def feasible_fraction(a0x, a0y, dx, dy, c, s, v, w, k):
     """Largest s in [0, 1] such that a0 + s d is realisable (module docstring); -1 when a0 itself is not."""
     F0L, F0R, l0, u0L, u0R = wheel_loads(a0x, a0y, c, s, v, w, k)
@@ -137,7 +139,7 @@ def coasting_acceleration(c, s, v, w, k):
     return c * along - s * across, s * along + c * across
 
 
-@njit(cache=True)
+@kernel
 def shape_demands(q, qd, mu_b, d1, d2, k, mu, frac):
     """Per vehicle: c̈ = μ_b + s1 d1 + s2 d2 with s1, s2 in [0, 1] chosen lexicographically (s1 as large as
     fits, then s2, only once s1 = 1), the barrier part μ_b first; when μ_b alone does not fit,

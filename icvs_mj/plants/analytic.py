@@ -42,7 +42,7 @@ from icvs_mj.control.controller import (
     spacing_of,
     work_size,
 )
-from icvs_mj.control.fastcall import entry_point
+from icvs_mj.control.fastcall import entry_point, kernel
 from icvs_mj.control.model import (
     Perturbation,
     ReducedModel,
@@ -71,7 +71,7 @@ from icvs_mj.scenario import Scenario
 SOLVER_ERRORS = (ArithmeticError, ValueError)
 
 
-@njit(cache=True)
+@kernel
 def plant_rhs(t, y, n, tau, cmd_buffer, model, pert, spacing, omega, dy):
     """dy/dt given the applied generalized force ``tau`` (N, 3) and the controller's command (its buffer;
     α̇, β, d are read): the perturbed reduced model (Eqs. 23, 69, Table 2) and the quadratures of
@@ -83,15 +83,17 @@ def plant_rhs(t, y, n, tau, cmd_buffer, model, pert, spacing, omega, dy):
     disturbance(t, pert, omega)
     qdd = dy[3 * n:6 * n].reshape((n, 3))
     reduced_accelerations(q, qd, tau, model, km, ki, omega, qdd)
-    dy[:3 * n] = y[3 * n:6 * n]
-    dy[6 * n:7 * n] = cmd.alpha_dot
+    # element by element: a slice assignment between arrays that may overlap copies through a temporary
+    for r in range(3 * n):
+        dy[r] = y[3 * n + r]
     df = reference_distance(t, spacing)[0]
     for i in range(n):
+        dy[6 * n + i] = cmd.alpha_dot[i]
         dy[7 * n + i] = abs(cmd.beta[i])
         dy[8 * n + i] = abs(cmd.d_adj[i] - df)
 
 
-@njit(cache=True)
+@kernel
 def closed_loop_rhs(t, y, n, law, work, cmd_buffer, model, pert, omega, dy):
     """dy/dt of the closed loop with passthrough stages: the controller on the state itself, then
     ``plant_rhs`` with τ as commanded."""
@@ -102,7 +104,7 @@ def closed_loop_rhs(t, y, n, law, work, cmd_buffer, model, pert, omega, dy):
     plant_rhs(t, y, n, command_views(cmd_buffer, n).tau, cmd_buffer, model, pert, spacing_of(law), omega, dy)
 
 
-@njit(cache=True)
+@kernel
 def closed_loop_rhs_columns(t, Y, n, law, work, cmd_buffer, model, pert, omega, DY, y, dy):
     """``closed_loop_rhs`` of every column of Y (size × k) into DY, one column after the other through the
     contiguous buffers y and dy: the solver's finite-difference Jacobian in one compiled call, each column
@@ -131,7 +133,7 @@ def fd_step(yc, fc, threshold):
     return -s if fc < 0.0 else s
 
 
-@njit(cache=True)
+@kernel
 def structured_jacobian(t, y, n, law, work, cmd_buffer, model, pert, omega, alpha_columns, threshold,
                         f, yb, dyb, J):
     """∂f/∂y of the closed loop at (t, y) into J (size × size) from its structure; f gets f(t, y).
@@ -192,7 +194,7 @@ def jacobian_pattern(n: int, alpha_columns: int) -> np.ndarray:
     return pattern
 
 
-@njit(cache=True)
+@kernel
 def ring_margin(y, n, df, ebar):
     """ē - max_k |d_k - d_f| over the ring pairs of the state vector y: > 0 inside the barrier's bounds.
     Returns (margin, pair with the smallest margin, its distance)."""

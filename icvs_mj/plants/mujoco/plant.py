@@ -46,7 +46,7 @@ from icvs_mj.control.controller import (
     take,
     work_views,
 )
-from icvs_mj.control.fastcall import entry_point
+from icvs_mj.control.fastcall import entry_point, kernel
 from icvs_mj.control.heading import wrap_angle
 from icvs_mj.control.model import Perturbation, disturbance, variation_factors
 from icvs_mj.control.reference import attraction_point
@@ -102,7 +102,7 @@ DIVERGED_M = 60.0  # a vehicle this far from the attraction point has left the c
 SAMPLES_PER_RETURN = 100  # the compiled loop hands back to Python every this many output samples (progress, budget)
 
 
-@njit(cache=True)
+@kernel
 def read_planar_state(qpos, qvel, qadr, vadr, wdof, prev_yaw, q, qd, wheel_rate, pose, tilt, wqpos=None,
                       wheel_angle=None):
     """q, q̇ (N, 3) of every chassis from qpos/qvel; yaw unwrapped against ``prev_yaw`` (updated).
@@ -135,7 +135,7 @@ def read_planar_state(qpos, qvel, qadr, vadr, wdof, prev_yaw, q, qd, wheel_rate,
         tilt[i] = r22
 
 
-@njit(cache=True)
+@kernel
 def motor_envelope(u, wheel_rate, stall, no_load):
     """The wheel motors' torque-speed envelope (a DC motor's back-EMF): a torque that drives the wheel the
     way it spins is limited to stall (1 - |ω|/ω_0); a braking torque to stall.  Applied to whatever the
@@ -149,7 +149,7 @@ def motor_envelope(u, wheel_rate, stall, no_load):
             u[i, k] = min(max(u[i, k], -lim), lim)
 
 
-@njit(cache=True)
+@kernel
 def apply_inputs(u, ctrl, act, q, omega, xfrc, chassis, com_ahead, body_ids, body_count, mass0, inertia0,
                  body_mass, body_inertia, km, ki):
     """Write wheel torques, disturbance wrenches (applied at the axle midpoint) and Eq. 69's scaling."""
@@ -174,7 +174,7 @@ def apply_inputs(u, ctrl, act, q, omega, xfrc, chassis, com_ahead, body_ids, bod
                 body_inertia[b, c] = inertia0[b, c] * ki
 
 
-@njit(cache=True)
+@kernel
 def monitor(q, qd, u, tilt, pa, envelope, obstacles, obstacle_r, lo, hi, outside, left, status, touched):
     """Per control step safety checks.  status (out): [code, vehicle or pair i, j, value].  code 0 = fine,
     1 non-finite, 2 tipped, 3 diverged, 4 vehicle contact, 5 obstacle contact.  A contact is reported once
@@ -225,7 +225,7 @@ def monitor(q, qd, u, tilt, pa, envelope, obstacles, obstacle_r, lo, hi, outside
 SLIP_SPEED_FLOOR = 0.1  # m/s: below it a slip ratio means nothing, so the ratio is taken against this speed
 
 
-@njit(cache=True)
+@kernel
 def slip(q, qd, wheel_rate, r, lw, wheel_slip, lateral):
     """Longitudinal slip (rω - v_w)/max(|rω|, |v_w|, 0.1 m/s) of each wheel (v_w: ground speed of the wheel
     centre along the heading) and the axle's lateral speed."""
@@ -309,7 +309,7 @@ def loop_size(n: int, n_obstacles: int) -> int:
     return 40 * n + 8 + n * (n + n_obstacles)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def loop_views(buf, n, n_obstacles):
     """The :class:`LoopState` as views of ``buf`` (length ``loop_size``), in field order."""
     prev_yaw, k = take(buf, 0, n)
@@ -350,13 +350,13 @@ def observe_views(qpos, qvel, scene, ls):
                       ls.pose, ls.tilt, scene.wqpos, ls.wheel_angle)
 
 
-@njit(cache=True)
+@kernel
 def observe(qpos, qvel, scene, ls_buffer, n_obstacles):
     """The plant state stage: q, q̇ of every axle midpoint and the wheel and chassis readings."""
     observe_views(qpos, qvel, scene, loop_views(ls_buffer, scene.qadr.shape[0], n_obstacles))
 
 
-@njit(cache=True)
+@kernel
 def finish_step(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd_buffer, tau, bq, bqd, real, pert, mon,
                 ls_buffer):
     """Everything after the filter stage: realise the applied ``tau`` as wheel torques from the state the
@@ -408,7 +408,7 @@ def finish_views(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd, tau, b
                  scene.body_count, scene.mass0, scene.inertia0, body_mass, body_inertia, km, ki)
 
 
-@njit(cache=True)
+@kernel
 def control_step(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law, cwork, cmd_buffer, real, pert,
                  mon, ls_buffer):
     """One control period with passthrough sense, communicate and filter stages, fused into one compiled
@@ -470,7 +470,7 @@ class SampleLayout:
         return out
 
 
-@njit(cache=True)
+@kernel
 def store_sample(rec, cursor, t, ls, loop_cols, cmd_buffer, tau, r, lw):
     """Row ``cursor[0]`` of ``rec`` := this control step's output sample (``SampleLayout``); cursor += 1."""
     row = rec[cursor[0]]
@@ -492,14 +492,14 @@ def store_sample(rec, cursor, t, ls, loop_cols, cmd_buffer, tau, r, lw):
         row[k + j] = cmd_buffer[j]
 
 
-@njit(cache=True)
+@kernel
 def store_sample_buffer(rec, cursor, t, ls_buffer, n_obstacles, loop_cols, cmd_buffer, tau, r, lw):
     """``store_sample`` from the loop state's buffer (the Python loop's entry)."""
     store_sample(rec, cursor, t, loop_views(ls_buffer, tau.shape[0], n_obstacles), loop_cols, cmd_buffer, tau, r,
                  lw)
 
 
-@njit(cache=True)
+@kernel
 def run_periods(step, n_steps, stride, chunk, n_sub, m_ptr, d_ptr, timestep, t, warning, warn0, reported, rec,
                 cursor, loop_cols, r, lw, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law, cwork,
                 cmd_buffer, real, pert, mon, ls_buffer):

@@ -56,6 +56,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from icvs_mj.control.fastcall import kernel
 from icvs_mj.control.traction import traction_constants
 from icvs_mj.errors import ScenarioError
 from icvs_mj.plants.mujoco.vehicle import NonholonomicVehicle
@@ -63,7 +64,7 @@ from icvs_mj.registry import RING_MARGINS
 from icvs_mj.scenario import Scenario
 
 
-@njit(cache=True)
+@kernel
 def control_point_state(q, qd, L, qc, qdc):
     """q_c = [p + L h, ψ], q̇_c = [ṗ + L ψ̇ h⊥, ψ̇] for every vehicle (L = 0: the axle point itself)."""
     for i in range(q.shape[0]):
@@ -111,7 +112,7 @@ def vehicle_constants(vehicle: NonholonomicVehicle, nominal_mass: float) -> np.n
                      vehicle.wheel_radius, vehicle.half_track, nominal_mass])
 
 
-@njit(cache=True)
+@kernel
 def accelerations_to_wheels(q, qd, tau, L, veh, limit, yaw_priority, u):
     """Lookahead realization: c̈_cmd = τ_xy/m̄ → (v̇, ψ̈) → (F, T_z) → u (``vehicle_constants`` order)."""
     m_eff, i_eff, ml, r, lw, m_cmd = veh[0], veh[1], veh[2], veh[3], veh[4], veh[5]
@@ -131,7 +132,7 @@ def accelerations_to_wheels(q, qd, tau, L, veh, limit, yaw_priority, u):
         u[i, 0], u[i, 1] = saturate(uL, uR, limit, yaw_priority)
 
 
-@njit(cache=True)
+@kernel
 def generalized_force_to_wheels(q, tau, r, lw, limit, yaw_priority, u):
     """Paper realization: u = T⁺ τ (Eq. 68), then the motor limit."""
     for i in range(q.shape[0]):
@@ -141,7 +142,7 @@ def generalized_force_to_wheels(q, tau, r, lw, limit, yaw_priority, u):
         u[i, 0], u[i, 1] = saturate(uL, uR, limit, yaw_priority)
 
 
-@njit(cache=True)
+@kernel
 def realize(kind, q, qd, tau, L, veh, limit, yaw_priority, u):
     """τ (N, 3) → wheel torques u (N, 2) by the realization ``kind`` (PAPER or LOOKAHEAD)."""
     if kind == PAPER:

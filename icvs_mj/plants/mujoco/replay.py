@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 from numba import njit
 
+from icvs_mj.control.fastcall import kernel
 from icvs_mj.plants.mujoco.plant import COMPILED_PHYSICS, MuJoCoPlant, mj_step_c
 
 
@@ -83,16 +84,25 @@ def record_physics_tape(plant: MuJoCoPlant, controller=None) -> PhysicsTape:
                        d_end.qvel.copy())
 
 
-@njit(cache=True)
+@kernel
 def _replay(m_ptr, d_ptr, ctrl, xfrc, body_mass, body_inertia, mocap, tape_ctrl, tape_xfrc, tape_mass,
             tape_inertia, tape_mocap):
+    # element by element: a slice assignment between arrays that may overlap copies through a temporary, which
+    # would charge an allocation per step to the physics this replay measures
     for k in range(tape_ctrl.shape[0]):
-        ctrl[:] = tape_ctrl[k]
-        xfrc[:, :] = tape_xfrc[k]
-        body_mass[:] = tape_mass[k]
-        body_inertia[:, :] = tape_inertia[k]
-        mocap[:, :] = tape_mocap[k]
+        _copy_rows(tape_ctrl[k:k + 1], ctrl.reshape((1, ctrl.shape[0])))
+        _copy_rows(tape_xfrc[k], xfrc)
+        _copy_rows(tape_mass[k:k + 1], body_mass.reshape((1, body_mass.shape[0])))
+        _copy_rows(tape_inertia[k], body_inertia)
+        _copy_rows(tape_mocap[k], mocap)
         mj_step_c(m_ptr, d_ptr)
+
+
+@njit(cache=True, inline="always")
+def _copy_rows(src, dst):
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[i, j] = src[i, j]
 
 
 def replay_physics(model, tape: PhysicsTape) -> tuple[float, bool]:
