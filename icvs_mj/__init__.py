@@ -32,7 +32,8 @@ def source_hash(compiled_only: bool = False) -> str:
     root = Path(__file__).resolve().parent
     for path in sorted(root.rglob("*.py")):
         text = path.read_bytes()
-        if compiled_only and b"@njit" not in text:
+        # compiled code: numba's decorators and ours (``control.fastcall.kernel``, whose module sets the flags)
+        if compiled_only and not any(mark in text for mark in (b"@njit", b"@kernel", b"numba.njit(")):
             continue
         h.update(path.relative_to(root).as_posix().encode())
         h.update(text)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numba
 
-#: every dispatcher made by ``kernel`` (tests/test_kernels.py checks what they return)
+#: every dispatcher made by ``kernel``
 KERNELS: list = []
 
 
@@ -26,17 +26,35 @@ def kernel(func=None, **options):
     no memory: it allocates nothing and only reads and writes arrays its caller owns for the whole call, so
     those counts guard nothing.  That is the rule for using this decorator: **no allocation** (numba refuses
     to compile one without its runtime) and **no array in what it returns** (an array handed back without
-    its count would be freed under its new owner; tests/test_kernels.py checks every compiled kernel's return
-    type).  Functions called from a kernel that return views must be inlined (``inline="always"``) so that
+    its count would be freed under its new owner: the dispatcher refuses to add such a specialisation, with a
+    TypeError naming the function).  Functions called from a kernel that return views must be inlined (``inline="always"``) so that
     they are compiled as part of the kernel.  Calls in and out of reference-counted code balance as before:
     each side counts what it holds."""
 
     def wrap(f):
-        dispatcher = numba.njit(cache=True, _nrt=False, **options)(f)
+        dispatcher = numba.njit(**{"cache": True, **options, "_nrt": False})(f)
+        add_overload = dispatcher.add_overload
+
+        def checked(cres):  # every compiled or cache-loaded specialisation passes here
+            if holds_array(cres.signature.return_type):
+                raise TypeError(f"{f.__module__}.{f.__qualname__} is a kernel (compiled without reference counts) "
+                                f"but returns {cres.signature.return_type}: a kernel must not return an array")
+            add_overload(cres)
+
+        dispatcher.add_overload = checked
         KERNELS.append(dispatcher)
         return dispatcher
 
     return wrap if func is None else wrap(func)
+
+
+def holds_array(ty) -> bool:
+    """Whether a numba type is, or holds, an array (or another reference-counted container)."""
+    from numba.core import types
+
+    if isinstance(ty, types.BaseTuple):
+        return any(holds_array(t) for t in ty.types)
+    return isinstance(ty, (types.Array, types.Buffer, types.List, types.ListType, types.DictType, types.Set))
 
 
 def entry_point(dispatcher, *args):
