@@ -41,13 +41,13 @@ from icvs_mj.control.guidance import (
     APFGains,
     FormationSlots,
     apf_guidance_to,
-    desired_heading,
+    desired_heading_cs,
     formation_guidance,
     formation_slots,
     formation_targets,
 )
 from icvs_mj.control.heading import heading_constraint
-from icvs_mj.control.model import ReducedModel, mass_multiply, mass_solve, velocity_terms
+from icvs_mj.control.model import ReducedModel, mass_multiply_cs, mass_solve_cs, velocity_terms_cs
 from icvs_mj.control.obstacles import ObstacleMotion, obstacle_state
 from icvs_mj.control.reference import ReferenceCurve, ReferenceTable, attraction_heading, attraction_point
 from icvs_mj.control.spacing import SpacingProfile, reference_distance, reference_distances
@@ -299,13 +299,14 @@ class ControlWork(NamedTuple):
     row_k: np.ndarray  # (N, 2) heading-aware ring bound: the row of G at vehicle k (``ring_barrier_heading``)
     row_j: np.ndarray  # (N, 2) ... and (negated) at vehicle k+1
     h1_rest: np.ndarray  # (N,) ... the part of h1 that does not depend on Γ
+    heading: np.ndarray  # (N, 2) cos ψ, sin ψ of each vehicle, computed once per evaluation
     cut: np.ndarray  # (1,) vehicles whose barrier part did not fit this evaluation; last: the compiled MuJoCo
     #                   loop reads it as the buffer's final element
 
 
 def work_size(n: int) -> int:
     """Length of the flat buffer behind a :class:`ControlWork` for N vehicles (``work_views``' layout)."""
-    return 7 + 56 * n
+    return 7 + 58 * n
 
 
 @njit(cache=True, inline="always")
@@ -344,6 +345,7 @@ def work_views(buf, n):
     row_k, k = take(buf, k, 2 * n)
     row_j, k = take(buf, k, 2 * n)
     h1_rest, k = take(buf, k, n)
+    heading, k = take(buf, k, 2 * n)
     cut, k = take(buf, k, 1)
     if k != buf.shape[0]:
         raise ValueError("control work buffer of the wrong length")
@@ -353,7 +355,7 @@ def work_views(buf, n):
                        nu_safe.reshape((n, 2)), nu_rest.reshape((n, 2)), acc_b.reshape((n, 2)),
                        d_safe.reshape((n, 2)), d_rest.reshape((n, 2)), frac.reshape((n, 3)),
                        tgt.reshape((n, 2)), tgtd.reshape((n, 2)), padd, row_k.reshape((n, 2)),
-                       row_j.reshape((n, 2)), h1_rest, cut)
+                       row_j.reshape((n, 2)), h1_rest, heading.reshape((n, 2)), cut)
 
 
 @njit(cache=True, inline="always")
@@ -444,23 +446,29 @@ def control_kernel_views(t, q, qd, alpha, law, work, out):
     lat = g.lateral_offset
     apf_k_a = apf.k_a
     gamma_psi, psid_a, nu_rest, nu_safe = work.gamma_psi, work.psid_a, work.nu_rest, work.nu_safe
+    heading = work.heading
     for i in range(n):
         psi = q[i, 2]
-        pa_i, pad_i = desired_heading(f[i, 0], f[i, 1], fd[i, 0], fd[i, 1], psi, qd[i, 2], g.heading_offset)
+        hc = math.cos(psi)
+        hs = math.sin(psi)
+        heading[i, 0] = hc
+        heading[i, 1] = hs
+        pa_i, pad_i = desired_heading_cs(f[i, 0], f[i, 1], fd[i, 0], fd[i, 1], psi, hc, hs, qd[i, 2],
+                                         g.heading_offset)
         psi_a[i] = pa_i
         b, b_a, bet = heading_constraint(psi, qd[i, 2], pa_i, pad_i, g.lambda_a)
         beta[i] = bet
         if mdl.coupling != 0.0:
-            n1, n2, n3 = velocity_terms(m, ell, psi, qd[i, 0], qd[i, 1], qd[i, 2])
+            n1, n2, n3 = velocity_terms_cs(m, ell, hc, hs, qd[i, 0], qd[i, 1], qd[i, 2])
         else:
             n1, n2, n3 = 0.0, 0.0, 0.0
         nvec[i, 0] = n1
         nvec[i, 1] = n2
         nvec[i, 2] = n3
-        a1, a2, a3 = mass_solve(m, inertia, ell, psi, sg, -n1, -n2, -n3)
+        a1, a2, a3 = mass_solve_cs(m, inertia, ell, hc, hs, sg, -n1, -n2, -n3)
         # Γ = a + M̄⁻¹e3 λ with λ chosen so that Γ_ψ = b_a (Eq. 26 in closed form)
-        w1 = m * ell * math.sin(psi)
-        w2 = sg * m * ell * math.cos(psi)
+        w1 = m * ell * hs
+        w2 = sg * m * ell * hc
         gamma_p[i, 0] = a1 - w1 / m * (b_a - a3)
         gamma_p[i, 1] = a2 - w2 / m * (b_a - a3)
         gamma_psi[i] = b_a  # Γ_ψ
@@ -500,8 +508,8 @@ def control_kernel_views(t, q, qd, alpha, law, work, out):
         if heading_nullspace:
             # keep the paper's ν (on a look-ahead control point it steers the heading toward f) and add the
             # β feedback of τ_s and τ_r / τ_L as the lateral acceleration L ψ̈ that it takes at c = p + L h
-            hx = lat * (ks + kr) * math.sin(psi)
-            hy = -lat * (ks + kr) * math.cos(psi)
+            hx = lat * (ks + kr) * hs
+            hy = -lat * (ks + kr) * hc
             nx += hx
             ny += hy
         nu[i, 0] = nx
@@ -547,17 +555,18 @@ def control_kernel_views(t, q, qd, alpha, law, work, out):
             mu[i, 0] -= gamma_p[i, 0]
             mu[i, 1] -= gamma_p[i, 1]
     for i in range(n):
-        psi = q[i, 2]
-        g1, g2, g3 = mass_multiply(m, inertia, ell, psi, sg, gamma_p[i, 0], gamma_p[i, 1], gamma_psi[i])
+        hc = heading[i, 0]
+        hs = heading[i, 1]
+        g1, g2, g3 = mass_multiply_cs(m, inertia, ell, hc, hs, sg, gamma_p[i, 0], gamma_p[i, 1], gamma_psi[i])
         tau_g1[i, 0] = g1 + nvec[i, 0]
         tau_g1[i, 1] = g2 + nvec[i, 1]
         tau_g1[i, 2] = g3 + nvec[i, 2]
-        s1, s2, s3 = mass_multiply(m, inertia, ell, psi, sg, mu[i, 0], mu[i, 1], 0.0)
+        s1, s2, s3 = mass_multiply_cs(m, inertia, ell, hc, hs, sg, mu[i, 0], mu[i, 1], 0.0)
         tau_g2[i, 0] = s1
         tau_g2[i, 1] = s2
         tau_g2[i, 2] = s3
         # M̄ Aᵀ(AAᵀ)⁻¹ = M̄ e3 = third column of M̄
-        e1, e2, e3 = mass_multiply(m, inertia, ell, psi, sg, 0.0, 0.0, 1.0)
+        e1, e2, e3 = mass_multiply_cs(m, inertia, ell, hc, hs, sg, 0.0, 0.0, 1.0)
         ks = ks_all[i]
         kr = kr_all[i]
         tau_s[i, 0] = -ks * e1

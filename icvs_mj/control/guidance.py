@@ -283,8 +283,13 @@ def apf_guidance_to(p: np.ndarray, pd: np.ndarray, tgt: np.ndarray, tgtd: np.nda
 @njit(cache=True, inline="always")
 def desired_heading(fx: float, fy: float, fdx: float, fdy: float, psi: float, psid: float, f0: float):
     """ψ^a = atan2(F_y, F_x) (Eq. 9) and ψ̇^a, with F = f + f0 h(ψ) (f0 = 0: the paper)."""
-    c = math.cos(psi)
-    s = math.sin(psi)
+    return desired_heading_cs(fx, fy, fdx, fdy, psi, math.cos(psi), math.sin(psi), psid, f0)
+
+
+@njit(cache=True, inline="always")
+def desired_heading_cs(fx: float, fy: float, fdx: float, fdy: float, psi: float, c: float, s: float, psid: float,
+                       f0: float):
+    """``desired_heading`` with c = cos ψ, s = sin ψ given."""
     Fx = fx + f0 * c
     Fy = fy + f0 * s
     Fdx = fdx - f0 * psid * s

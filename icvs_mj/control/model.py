@@ -46,38 +46,66 @@ class ReducedModel(NamedTuple):
         return cls(float(m), float(inertia), float(ell), sign23, coupling)
 
 
+# Each function of the heading ψ has a form taking (cos ψ, sin ψ), for callers that already hold them: the
+# MuJoCo loop's step computes them once per vehicle (libm's sincos was a tenth of its own time).  The ψ form
+# is the (cos, sin) form of math.cos(ψ), math.sin(ψ), so both give the same numbers bit for bit.
+
+@njit(cache=True, inline="always")
+def coupling_cs(m: float, ell: float, c: float, s: float, sign23: float):
+    """(M13, M23): the heading-translation coupling of Eq. 65, from c = cos ψ, s = sin ψ."""
+    return m * ell * s, sign23 * m * ell * c
+
+
 @njit(cache=True, inline="always")
 def _coupling(m: float, ell: float, psi: float, sign23: float):
     """(M13, M23): the heading-translation coupling of Eq. 65."""
-    return m * ell * math.sin(psi), sign23 * m * ell * math.cos(psi)
+    return coupling_cs(m, ell, math.cos(psi), math.sin(psi), sign23)
 
 
 @njit(cache=True, inline="always")
-def velocity_terms(m: float, ell: float, psi: float, xd: float, yd: float, psid: float):
-    """C_i q̇_i of Eqs. 66-67, with Y = m (ẋ cos ψ + ẏ sin ψ) ψ̇."""
-    c = math.cos(psi)
-    s = math.sin(psi)
+def velocity_terms_cs(m: float, ell: float, c: float, s: float, xd: float, yd: float, psid: float):
+    """``velocity_terms`` from c = cos ψ, s = sin ψ."""
     Y = m * (xd * c + yd * s) * psid
     k = m * ell * psid * psid
     return k * c - s * Y, k * s + c * Y, -ell * Y
 
 
 @njit(cache=True, inline="always")
-def mass_solve(m: float, inertia: float, ell: float, psi: float, sign23: float,
-               r1: float, r2: float, r3: float):
-    """M_i⁻¹ r in closed form (Schur complement D = I - mℓ²)."""
-    w1, w2 = _coupling(m, ell, psi, sign23)
+def velocity_terms(m: float, ell: float, psi: float, xd: float, yd: float, psid: float):
+    """C_i q̇_i of Eqs. 66-67, with Y = m (ẋ cos ψ + ẏ sin ψ) ψ̇."""
+    return velocity_terms_cs(m, ell, math.cos(psi), math.sin(psi), xd, yd, psid)
+
+
+@njit(cache=True, inline="always")
+def mass_solve_cs(m: float, inertia: float, ell: float, c: float, s: float, sign23: float,
+                  r1: float, r2: float, r3: float):
+    """``mass_solve`` from c = cos ψ, s = sin ψ."""
+    w1, w2 = coupling_cs(m, ell, c, s, sign23)
     D = inertia - (w1 * w1 + w2 * w2) / m
     a3 = (r3 - (w1 * r1 + w2 * r2) / m) / D
     return (r1 - w1 * a3) / m, (r2 - w2 * a3) / m, a3
 
 
 @njit(cache=True, inline="always")
+def mass_solve(m: float, inertia: float, ell: float, psi: float, sign23: float,
+               r1: float, r2: float, r3: float):
+    """M_i⁻¹ r in closed form (Schur complement D = I - mℓ²)."""
+    return mass_solve_cs(m, inertia, ell, math.cos(psi), math.sin(psi), sign23, r1, r2, r3)
+
+
+@njit(cache=True, inline="always")
+def mass_multiply_cs(m: float, inertia: float, ell: float, c: float, s: float, sign23: float,
+                     a1: float, a2: float, a3: float):
+    """``mass_multiply`` from c = cos ψ, s = sin ψ."""
+    w1, w2 = coupling_cs(m, ell, c, s, sign23)
+    return m * a1 + w1 * a3, m * a2 + w2 * a3, w1 * a1 + w2 * a2 + inertia * a3
+
+
+@njit(cache=True, inline="always")
 def mass_multiply(m: float, inertia: float, ell: float, psi: float, sign23: float,
                   a1: float, a2: float, a3: float):
     """M_i a."""
-    w1, w2 = _coupling(m, ell, psi, sign23)
-    return m * a1 + w1 * a3, m * a2 + w2 * a3, w1 * a1 + w2 * a2 + inertia * a3
+    return mass_multiply_cs(m, inertia, ell, math.cos(psi), math.sin(psi), sign23, a1, a2, a3)
 
 
 @njit(cache=True)

@@ -119,12 +119,14 @@ class ControlPoints:
 
 def unsaturated_wheels(realization):
     """The realization's wheel map without the torque limit (affine in τ at a fixed state)."""
-    from icvs_mj.plants.mujoco.realization import realize
+    from icvs_mj.plants.mujoco.realization import heading_vectors, realize
 
     data = realization.data
 
     def wheels(q, qd, tau, u):
-        realize(data.kind, q, qd, tau, data.offset, data.veh, math.inf, data.yaw_priority, u)
+        h = np.empty((q.shape[0], 2))
+        heading_vectors(q, h)
+        realize(data.kind, h, qd, tau, data.offset, data.veh, math.inf, data.yaw_priority, u)
 
     return wheels
 

@@ -56,6 +56,7 @@ from icvs_mj.pipeline.stages import Pipeline, StageRunner, SwarmState, build_pip
 from icvs_mj.plants.base import CommandLog, Progress, as_pipeline, assemble, base_meta, budget_event, samples
 from icvs_mj.plants.mujoco.realization import (
     control_point_state,
+    heading_vectors,
     make_realization,
     realize,
     static_wheel_load,
@@ -104,10 +105,11 @@ SAMPLES_PER_RETURN = 100  # the compiled loop hands back to Python every this ma
 
 @kernel
 def read_planar_state(qpos, qvel, qadr, vadr, wdof, prev_yaw, q, qd, wheel_rate, pose, tilt, wqpos=None,
-                      wheel_angle=None):
+                      wheel_angle=None, heading=None):
     """q, q̇ (N, 3) of every chassis from qpos/qvel; yaw unwrapped against ``prev_yaw`` (updated).
     Also the wheel rates (N, 2), the full chassis pose [x, y, z, qw, qx, qy, qz] (N, 7), the z component
-    of each chassis' z axis (tilt, N) and, with ``wqpos`` (N, 2), the wheel angles (N, 2)."""
+    of each chassis' z axis (tilt, N), with ``wqpos`` (N, 2) the wheel angles (N, 2) and with ``heading``
+    (N, 2) the ``heading_vectors`` [cos ψ, sin ψ] of q."""
     for i in range(q.shape[0]):
         a = qadr[i]
         v = vadr[i]
@@ -118,6 +120,9 @@ def read_planar_state(qpos, qvel, qadr, vadr, wdof, prev_yaw, q, qd, wheel_rate,
         q[i, 0] = qpos[a]
         q[i, 1] = qpos[a + 1]
         q[i, 2] = yaw
+        if heading is not None:
+            heading[i, 0] = math.cos(yaw)
+            heading[i, 1] = math.sin(yaw)
         # world angular velocity = R ω_body; its z row of R is [2(xz - wy), 2(yz + wx), 1 - 2(x² + y²)]
         r20 = 2.0 * (x * z - w * y)
         r21 = 2.0 * (y * z + w * x)
@@ -150,10 +155,11 @@ def motor_envelope(u, wheel_rate, stall, no_load):
 
 
 @kernel
-def apply_inputs(u, ctrl, act, q, omega, xfrc, chassis, com_ahead, body_ids, body_count, mass0, inertia0,
+def apply_inputs(u, ctrl, act, h, omega, xfrc, chassis, com_ahead, body_ids, body_count, mass0, inertia0,
                  body_mass, body_inertia, km, ki):
-    """Write wheel torques, disturbance wrenches (applied at the axle midpoint) and Eq. 69's scaling."""
-    n = q.shape[0]
+    """Write wheel torques, disturbance wrenches (applied at the axle midpoint; h: the plant state's
+    ``heading_vectors``) and Eq. 69's scaling."""
+    n = h.shape[0]
     for i in range(n):
         ctrl[act[i, 0]] = u[i, 0]
         ctrl[act[i, 1]] = u[i, 1]
@@ -161,8 +167,8 @@ def apply_inputs(u, ctrl, act, q, omega, xfrc, chassis, com_ahead, body_ids, bod
         fx = omega[i, 0]
         fy = omega[i, 1]
         # a force at the axle = the same force at the COM plus the moment (p_axle - p_com) × F
-        rx = com_ahead * math.cos(q[i, 2])
-        ry = com_ahead * math.sin(q[i, 2])
+        rx = com_ahead * h[i, 0]
+        ry = com_ahead * h[i, 1]
         xfrc[b, 0] = fx
         xfrc[b, 1] = fy
         xfrc[b, 5] = omega[i, 2] + rx * fy - ry * fx
@@ -200,21 +206,28 @@ def monitor(q, qd, u, tilt, pa, envelope, obstacles, obstacle_r, lo, hi, outside
         if dx * dx + dy * dy > DIVERGED_M * DIVERGED_M:
             status[0], status[1], status[3] = 3.0, i, math.sqrt(dx * dx + dy * dy)
             return 0
+    # squared distances against squared thresholds: the distance itself (a square root; libm's hypot costs
+    # several times more) only where a contact is reported
+    reach2 = 4.0 * envelope * envelope
     for i in range(n):
         for j in range(i + 1, n):
-            d = math.hypot(q[i, 0] - q[j, 0], q[i, 1] - q[j, 1])
-            if d <= 2.0 * envelope and status[0] == 0.0 and not touched[i, j]:
+            dx, dy = q[i, 0] - q[j, 0], q[i, 1] - q[j, 1]
+            d2 = dx * dx + dy * dy
+            if d2 <= reach2 and status[0] == 0.0 and not touched[i, j]:
                 touched[i, j] = True
-                status[0], status[1], status[2], status[3] = 4.0, i, j, d
+                status[0], status[1], status[2], status[3] = 4.0, i, j, math.sqrt(d2)
         for k in range(obstacles.shape[0]):
-            d = math.hypot(q[i, 0] - obstacles[k, 0], q[i, 1] - obstacles[k, 1])
-            if d <= obstacle_r[k] + envelope and status[0] == 0.0 and not touched[i, n + k]:
+            dx, dy = q[i, 0] - obstacles[k, 0], q[i, 1] - obstacles[k, 1]
+            d2 = dx * dx + dy * dy
+            reach = obstacle_r[k] + envelope
+            if d2 <= reach * reach and status[0] == 0.0 and not touched[i, n + k]:
                 touched[i, n + k] = True
-                status[0], status[1], status[2], status[3] = 5.0, i, k, d
+                status[0], status[1], status[2], status[3] = 5.0, i, k, math.sqrt(d2)
     count = 0
     for k in range(n):
         j = k + 1 if k + 1 < n else 0
-        d = math.hypot(q[k, 0] - q[j, 0], q[k, 1] - q[j, 1])
+        dx, dy = q[k, 0] - q[j, 0], q[k, 1] - q[j, 1]
+        d = math.sqrt(dx * dx + dy * dy)
         out = d <= lo or d >= hi
         left[k] = out and outside[k] == 0.0
         count += left[k]
@@ -282,6 +295,8 @@ class LoopState(NamedTuple):
     pose: np.ndarray  # (N, 7) chassis pose
     tilt: np.ndarray  # (N,) z of the chassis' z axis
     wheel_angle: np.ndarray  # (N, 2)
+    heading: np.ndarray  # (N, 2) cos ψ, sin ψ of q (``heading_vectors``), read with it
+    bheading: np.ndarray  # (N, 2) ... of the state the realization is handed, where it is not q (staged path)
     u: np.ndarray  # (N, 2) wheel torques as applied
     omega: np.ndarray  # (N, 3) Table 2 disturbance
     alpha: np.ndarray  # (N,) adaptive estimates
@@ -306,7 +321,7 @@ class LoopState(NamedTuple):
 
 def loop_size(n: int, n_obstacles: int) -> int:
     """Length of the buffer behind a :class:`LoopState` (``loop_views``' layout)."""
-    return 40 * n + 8 + n * (n + n_obstacles)
+    return 44 * n + 8 + n * (n + n_obstacles)
 
 
 @njit(cache=True, inline="always")
@@ -321,6 +336,8 @@ def loop_views(buf, n, n_obstacles):
     pose, k = take(buf, k, 7 * n)
     tilt, k = take(buf, k, n)
     wheel_angle, k = take(buf, k, 2 * n)
+    heading, k = take(buf, k, 2 * n)
+    bheading, k = take(buf, k, 2 * n)
     u, k = take(buf, k, 2 * n)
     omega, k = take(buf, k, 3 * n)
     alpha, k = take(buf, k, n)
@@ -337,7 +354,7 @@ def loop_views(buf, n, n_obstacles):
         raise ValueError("loop buffer of the wrong length")
     return LoopState(prev_yaw, q.reshape((n, 3)), qd.reshape((n, 3)), qc.reshape((n, 3)), qdc.reshape((n, 3)),
                      wheel_rate.reshape((n, 2)), pose.reshape((n, 7)), tilt, wheel_angle.reshape((n, 2)),
-                     u.reshape((n, 2)), omega.reshape((n, 3)), alpha, alpha_used, pa, W.reshape((3, n)),
+                     heading.reshape((n, 2)), bheading.reshape((n, 2)), u.reshape((n, 2)), omega.reshape((n, 3)), alpha, alpha_used, pa, W.reshape((3, n)),
                      integrand.reshape((3, n)), first, outside, left, status, touched.reshape((n, n + n_obstacles)),
                      buf)
 
@@ -347,7 +364,7 @@ def observe_views(qpos, qvel, scene, ls):
     """``observe`` on the :class:`LoopState` ``ls`` itself (its views built once by the caller: building
     them costs about as much as reading the state)."""
     read_planar_state(qpos, qvel, scene.qadr, scene.vadr, scene.wdof, ls.prev_yaw, ls.q, ls.qd, ls.wheel_rate,
-                      ls.pose, ls.tilt, scene.wqpos, ls.wheel_angle)
+                      ls.pose, ls.tilt, scene.wqpos, ls.wheel_angle, ls.heading)
 
 
 @kernel
@@ -367,16 +384,19 @@ def finish_step(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd_buffer, 
     left the barrier's bounds.  ``cmd_buffer`` and ``ls_buffer`` are the buffers of the Command and the
     LoopState."""
     n = bq.shape[0]
-    finish_views(t, ctrl, xfrc, body_mass, body_inertia, scene, law, command_views(cmd_buffer, n), tau, bq, bqd,
-                 real, pert, mon, loop_views(ls_buffer, n, mon.obstacles.shape[0]))
+    ls = loop_views(ls_buffer, n, mon.obstacles.shape[0])
+    heading_vectors(bq, ls.bheading)  # (bq, bqd) is what the stages handed on: not necessarily q
+    finish_views(t, ctrl, xfrc, body_mass, body_inertia, scene, law, command_views(cmd_buffer, n), tau, bq,
+                 ls.bheading, bqd, real, pert, mon, ls)
 
 
 @njit(cache=True, inline="always")
-def finish_views(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd, tau, bq, bqd, real, pert, mon, ls):
-    """``finish_step`` on the :class:`Command` ``cmd`` and the :class:`LoopState` ``ls`` themselves."""
+def finish_views(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd, tau, bq, bh, bqd, real, pert, mon, ls):
+    """``finish_step`` on the :class:`Command` ``cmd`` and the :class:`LoopState` ``ls`` themselves; ``bh``:
+    the ``heading_vectors`` of ``bq``."""
     n = bq.shape[0]
     q, qd, u = ls.q, ls.qd, ls.u
-    realize(real.kind, bq, bqd, tau, real.offset, real.veh, real.limit, real.yaw_priority, u)
+    realize(real.kind, bh, bqd, tau, real.offset, real.veh, real.limit, real.yaw_priority, u)
     motor_envelope(u, ls.wheel_rate, real.limit, mon.no_load_speed)
     pax, pay, _, _ = attraction_point(t, reference_of(law))
     df = reference_distance(t, spacing_of(law))[0]
@@ -391,7 +411,8 @@ def finish_views(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd, tau, b
     for i in range(n):
         j = i + 1 if i + 1 < n else 0
         b72 = qd[i, 2] + lam * wrap_angle(q[i, 2] - math.atan2(f[i, 1], f[i, 0]))
-        dij = math.hypot(q[i, 0] - q[j, 0], q[i, 1] - q[j, 1])
+        dx, dy = q[i, 0] - q[j, 0], q[i, 1] - q[j, 1]
+        dij = math.sqrt(dx * dx + dy * dy)
         cur0, cur1, cur2 = abs(b72), abs(beta[i]), abs(dij - df)
         if ls.first[0] == 0.0:
             W[0, i] += 0.5 * dt * (integrand[0, i] + cur0)
@@ -404,7 +425,7 @@ def finish_views(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd, tau, b
     ls.first[0] = 0.0
     km, ki = variation_factors(t, pert)
     disturbance(t, pert, ls.omega)
-    apply_inputs(u, ctrl, scene.act, q, ls.omega, xfrc, scene.chassis, scene.com_ahead, scene.body_ids,
+    apply_inputs(u, ctrl, scene.act, ls.heading, ls.omega, xfrc, scene.chassis, scene.com_ahead, scene.body_ids,
                  scene.body_count, scene.mass0, scene.inertia0, body_mass, body_inertia, km, ki)
 
 
@@ -426,9 +447,10 @@ def control_step_views(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene
     """``control_step`` with the views of the controller's work (``work``), the command (``cmd``) and the
     loop state (``ls``) built once by the caller."""
     observe_views(qpos, qvel, scene, ls)
-    control_point_state(ls.q, ls.qd, real.offset, ls.qc, ls.qdc)
+    control_point_state(ls.q, ls.qd, real.offset, ls.qc, ls.qdc, ls.heading)
     clamped = control_kernel_views(t, ls.qc, ls.qdc, ls.alpha, law, work, cmd)
-    finish_views(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd, cmd.tau, ls.q, ls.qd, real, pert, mon, ls)
+    finish_views(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd, cmd.tau, ls.q, ls.heading, ls.qd, real,
+                 pert, mon, ls)
     return clamped
 
 
@@ -687,13 +709,20 @@ class MuJoCoPlant:
         nob = len(obst_r)
         qpos, qvel, ctrl, xfrc = d.qpos, d.qvel, d.ctrl, d.xfrc_applied
         body_mass, body_inertia = m.body_mass, m.body_inertia
-        # compiled entries resolved once for these arguments (see icvs_mj.control.fastcall)
+        # with passthrough stages the control periods between output samples and events run in compiled code,
+        # physics included (``run_periods``); the loop below handles each of those samples and events as it
+        # handles every period on the staged path
+        # moving obstacles are placed from Python at every control step: the per-step loop
+        compiled = fused and COMPILED_PHYSICS and self.compiled_loop and not moving
+        # compiled entries resolved once for these arguments (see icvs_mj.control.fastcall), those of the
+        # per-step loop only where it runs (resolving one costs about a millisecond)
         t0 = float(d.time)
-        fused_step = entry_point(control_step, t0, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene, law,
-                                 cwork, cmd.buffer, rdata, pert, mon, ls.buffer)
-        observe_step = entry_point(observe, qpos, qvel, scene, ls.buffer, nob)
-        finish = entry_point(finish_step, t0, ctrl, xfrc, body_mass, body_inertia, scene, law, stages.command.buffer,
-                             tau, own.q, own.qd, rdata, pert, mon, ls.buffer)
+        if not compiled:
+            fused_step = entry_point(control_step, t0, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene,
+                                     law, cwork, cmd.buffer, rdata, pert, mon, ls.buffer)
+            observe_step = entry_point(observe, qpos, qvel, scene, ls.buffer, nob)
+            finish = entry_point(finish_step, t0, ctrl, xfrc, body_mass, body_inertia, scene, law,
+                                 stages.command.buffer, tau, own.q, own.qd, rdata, pert, mon, ls.buffer)
         if not fused:
             cmd = stages.command  # what is logged
 
@@ -718,21 +747,18 @@ class MuJoCoPlant:
         completed = True
         clamp_reported = False
         traction_reported = False
-        store_row = entry_point(store_sample_buffer, rec, cursor, t0, ls.buffer, nob, loop_cols, cmd.buffer, applied,
-                                wheel_r, half_track)
+        store_row = []  # its compiled entry, resolved at the first sample the Python side stores
 
         def store(t: float) -> None:  # one output sample of the current control step (the Python loop's)
             if moving:
                 obstacles_rec[cursor[0]] = d.geom_xpos[obstacle_geoms, :2]
-            store_row(rec, cursor, t, ls.buffer, nob, loop_cols, cmd.buffer, applied, wheel_r, half_track)
+            if not store_row:
+                store_row.append(entry_point(store_sample_buffer, rec, cursor, t, ls.buffer, nob, loop_cols,
+                                             cmd.buffer, applied, wheel_r, half_track))
+            store_row[0](rec, cursor, t, ls.buffer, nob, loop_cols, cmd.buffer, applied, wheel_r, half_track)
 
         warnings = d.warning.number  # a live view: MuJoCo counts its warnings there
         warn0, warn_bytes = warnings.copy(), warnings.tobytes()
-        # with passthrough stages the control periods between output samples and events run in compiled code,
-        # physics included (``run_periods``); the loop below handles each of those samples and events as it
-        # handles every period on the staged path
-        # moving obstacles are placed from Python at every control step: the per-step loop
-        compiled = fused and COMPILED_PHYSICS and self.compiled_loop and not moving
         reported = np.zeros(2)  # [clamp, traction] events already reported, as the compiled loop reads them
         m_ptr, d_ptr, timestep = m._address, d._address, float(m.opt.timestep)
         chunk = stride * SAMPLES_PER_RETURN

@@ -65,11 +65,25 @@ from icvs_mj.scenario import Scenario
 
 
 @kernel
-def control_point_state(q, qd, L, qc, qdc):
-    """q_c = [p + L h, ψ], q̇_c = [ṗ + L ψ̇ h⊥, ψ̇] for every vehicle (L = 0: the axle point itself)."""
+def heading_vectors(q, h):
+    """h (N, 2) := [cos ψ, sin ψ] of every vehicle of q (N, 3): computed once per control step and handed to
+    every function of the step that needs them (libm's sincos was a tenth of the loop's own time)."""
     for i in range(q.shape[0]):
-        c = math.cos(q[i, 2])
-        s = math.sin(q[i, 2])
+        h[i, 0] = math.cos(q[i, 2])
+        h[i, 1] = math.sin(q[i, 2])
+
+
+@kernel
+def control_point_state(q, qd, L, qc, qdc, h=None):
+    """q_c = [p + L h, ψ], q̇_c = [ṗ + L ψ̇ h⊥, ψ̇] for every vehicle (L = 0: the axle point itself); ``h``: the
+    headings' ``heading_vectors`` where the caller has them."""
+    for i in range(q.shape[0]):
+        if h is None:
+            c = math.cos(q[i, 2])
+            s = math.sin(q[i, 2])
+        else:
+            c = h[i, 0]
+            s = h[i, 1]
         qc[i, 0] = q[i, 0] + L * c
         qc[i, 1] = q[i, 1] + L * s
         qc[i, 2] = q[i, 2]
@@ -113,12 +127,13 @@ def vehicle_constants(vehicle: NonholonomicVehicle, nominal_mass: float) -> np.n
 
 
 @kernel
-def accelerations_to_wheels(q, qd, tau, L, veh, limit, yaw_priority, u):
-    """Lookahead realization: c̈_cmd = τ_xy/m̄ → (v̇, ψ̈) → (F, T_z) → u (``vehicle_constants`` order)."""
+def accelerations_to_wheels(h, qd, tau, L, veh, limit, yaw_priority, u):
+    """Lookahead realization: c̈_cmd = τ_xy/m̄ → (v̇, ψ̈) → (F, T_z) → u (``vehicle_constants`` order); h: the
+    ``heading_vectors`` of the state."""
     m_eff, i_eff, ml, r, lw, m_cmd = veh[0], veh[1], veh[2], veh[3], veh[4], veh[5]
-    for i in range(q.shape[0]):
-        c = math.cos(q[i, 2])
-        s = math.sin(q[i, 2])
+    for i in range(h.shape[0]):
+        c = h[i, 0]
+        s = h[i, 1]
         w = qd[i, 2]
         v = c * qd[i, 0] + s * qd[i, 1]
         ax = tau[i, 0] / m_cmd
@@ -133,22 +148,23 @@ def accelerations_to_wheels(q, qd, tau, L, veh, limit, yaw_priority, u):
 
 
 @kernel
-def generalized_force_to_wheels(q, tau, r, lw, limit, yaw_priority, u):
-    """Paper realization: u = T⁺ τ (Eq. 68), then the motor limit."""
-    for i in range(q.shape[0]):
-        F = math.cos(q[i, 2]) * tau[i, 0] + math.sin(q[i, 2]) * tau[i, 1]
+def generalized_force_to_wheels(h, tau, r, lw, limit, yaw_priority, u):
+    """Paper realization: u = T⁺ τ (Eq. 68), then the motor limit; h: the ``heading_vectors`` of the state."""
+    for i in range(h.shape[0]):
+        F = h[i, 0] * tau[i, 0] + h[i, 1] * tau[i, 1]
         uL = 0.5 * r * (F + tau[i, 2] / lw)
         uR = 0.5 * r * (F - tau[i, 2] / lw)
         u[i, 0], u[i, 1] = saturate(uL, uR, limit, yaw_priority)
 
 
 @kernel
-def realize(kind, q, qd, tau, L, veh, limit, yaw_priority, u):
-    """τ (N, 3) → wheel torques u (N, 2) by the realization ``kind`` (PAPER or LOOKAHEAD)."""
+def realize(kind, h, qd, tau, L, veh, limit, yaw_priority, u):
+    """τ (N, 3) → wheel torques u (N, 2) by the realization ``kind`` (PAPER or LOOKAHEAD), for the state whose
+    headings' ``heading_vectors`` are h (N, 2) and whose rates are qd."""
     if kind == PAPER:
-        generalized_force_to_wheels(q, tau, veh[3], veh[4], limit, yaw_priority, u)
+        generalized_force_to_wheels(h, tau, veh[3], veh[4], limit, yaw_priority, u)
     else:
-        accelerations_to_wheels(q, qd, tau, L, veh, limit, yaw_priority, u)
+        accelerations_to_wheels(h, qd, tau, L, veh, limit, yaw_priority, u)
 
 
 class Realization:
@@ -185,7 +201,9 @@ class Realization:
 
     def wheel_torques(self, q, qd, tau, u):
         """Wheel torques u (N, 2) for τ (N, 3) at the axle state (q, q̇): what the MuJoCo loop applies."""
-        realize(self.kind, q, qd, tau, self.offset, self.veh, self.limit, self.yaw_priority, u)
+        h = np.empty((q.shape[0], 2))
+        heading_vectors(q, h)
+        realize(self.kind, h, qd, tau, self.offset, self.veh, self.limit, self.yaw_priority, u)
 
 
 class PaperRealization(Realization):
