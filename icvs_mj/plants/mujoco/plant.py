@@ -672,8 +672,9 @@ class MuJoCoPlant:
 
         # the vehicles settle on their contacts with zero torque, then time starts at 0 at rest
         mujoco.mj_forward(m, d)
-        for _ in range(int(round(mj.settle_time / m.opt.timestep))):
-            mujoco.mj_step(m, d)
+        settle = int(round(mj.settle_time / m.opt.timestep))
+        if settle:  # one call: the same steps, without a Python call each
+            mujoco.mj_step(m, d, nstep=settle)
         d.qvel[:] = 0.0
         d.time = 0.0
         mujoco.mj_forward(m, d)
