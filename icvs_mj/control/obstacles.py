@@ -9,6 +9,7 @@ mocap bodies that vehicles can hit), and the controller sees the current positio
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -85,10 +86,23 @@ def obstacle_state(t, motion, pos, vel):
         vel[k, 1] = speed[k] * dy / length
 
 
+@kernel
+def centre_distances(q, centres, out):
+    """out[k, i, o] := ‖q[k, i, :2] - centres[k, o]‖ for samples k, vehicles i, obstacles o: sqrt(dx² + dy²),
+    the same numbers as ``numpy.linalg.norm`` over the last axis of the differences, without their
+    temporaries."""
+    for k in range(q.shape[0]):
+        for i in range(q.shape[1]):
+            for o in range(centres.shape[1]):
+                dx = q[k, i, 0] - centres[k, o, 0]
+                dy = q[k, i, 1] - centres[k, o, 1]
+                out[k, i, o] = math.sqrt(dx * dx + dy * dy)
+
+
 def obstacle_speed_bound(motion: ObstacleMotion) -> float:
     """The largest obstacle speed (m/s)."""
     v = np.hypot(motion.velocity[:, 0], motion.velocity[:, 1])
     return float(max(v.max(initial=0.0), motion.speed.max(initial=0.0)))
 
 
-__all__ = ["ObstacleMotion", "obstacle_state", "obstacle_speed_bound"]
+__all__ = ["ObstacleMotion", "centre_distances", "obstacle_state", "obstacle_speed_bound"]

@@ -16,7 +16,7 @@ import numpy as np
 
 from icvs_mj.control.controller import Command, Controller
 from icvs_mj.control.model import wheel_torques
-from icvs_mj.control.obstacles import ObstacleMotion
+from icvs_mj.control.obstacles import ObstacleMotion, centre_distances
 from icvs_mj.pipeline.stages import Pipeline
 from icvs_mj.result import Event, RunResult
 from icvs_mj.scenario import Scenario
@@ -100,7 +100,8 @@ def assemble(scenario: Scenario, controller: Controller, t: np.ndarray, q: np.nd
     arrays["u"] = u
     arrays["d_f"] = controller.reference_distances(t)
     obst = obstacle_positions(scenario, t)
-    arrays["d_obs"] = np.linalg.norm(q[:, :, None, :2] - obst[:, None, :, :], axis=-1)
+    arrays["d_obs"] = d_obs = np.empty(q.shape[:2] + obst.shape[1:2])
+    centre_distances(q, obst, d_obs)
     if ObstacleMotion.from_scenario(scenario).moving:
         arrays["obstacles"] = obst  # (K, N_o, 2): where the moving obstacles were
     arrays["p_a"] = controller.reference.sample(t)

@@ -487,8 +487,15 @@ class SampleLayout:
         applied = rec[:, k + 3 * n:k + 6 * n].reshape(K, n, 3)
         cmd = rec[:, k + 6 * n:]
         for name, arr in log.arrays.items():
-            src = "tau" if name == "tau_nominal" else name
-            arr[:K] = applied if name == "tau" else cmd[:, getattr(self.commands, src).astype(np.int64)]
+            if name == "tau":
+                arr[:K] = applied
+                continue
+            cols = getattr(self.commands, "tau" if name == "tau_nominal" else name).astype(np.int64)
+            lo = int(cols.flat[0])
+            if np.array_equal(cols.ravel(), np.arange(lo, lo + cols.size)):  # a slice copies faster than a gather
+                arr[:K] = cmd[:, lo:lo + cols.size].reshape((K,) + cols.shape)
+            else:
+                arr[:K] = cmd[:, cols]
         return out
 
 
