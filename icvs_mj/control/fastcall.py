@@ -22,14 +22,15 @@ def kernel(func=None, **options):
 
     A compiled call takes a reference-count increment and decrement on every array it is handed and on every
     view it makes (a NamedTuple field, a slice, a reshape).  In the MuJoCo loop these were a quarter of the
-    loop's own time, more than all of its trigonometry (docs/performance.md, "Fourth round").  A kernel owns
+    loop's own time, as much as all of its trigonometry (docs/performance.md, "Fourth round").  A kernel owns
     no memory: it allocates nothing and only reads and writes arrays its caller owns for the whole call, so
     those counts guard nothing.  That is the rule for using this decorator: **no allocation** (numba refuses
     to compile one without its runtime) and **no array in what it returns** (an array handed back without
     its count would be freed under its new owner: the dispatcher refuses to add such a specialisation, with a
-    TypeError naming the function).  Functions called from a kernel that return views must be inlined (``inline="always"``) so that
-    they are compiled as part of the kernel.  Calls in and out of reference-counted code balance as before:
-    each side counts what it holds."""
+    TypeError naming the function).  The functions that build a kernel's named views are inlined
+    (``inline="always"``), so the views are made inside it, without counts.  Calls in and out of
+    reference-counted code balance as before: each side counts what it holds (tests/test_kernels.py runs both
+    plants with numba's allocation counters on)."""
 
     def wrap(f):
         dispatcher = numba.njit(**{"cache": True, **options, "_nrt": False})(f)
