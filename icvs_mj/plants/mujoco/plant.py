@@ -239,12 +239,12 @@ SLIP_SPEED_FLOOR = 0.1  # m/s: below it a slip ratio means nothing, so the ratio
 
 
 @kernel
-def slip(q, qd, wheel_rate, r, lw, wheel_slip, lateral):
+def slip(h, qd, wheel_rate, r, lw, wheel_slip, lateral):
     """Longitudinal slip (rω - v_w)/max(|rω|, |v_w|, 0.1 m/s) of each wheel (v_w: ground speed of the wheel
-    centre along the heading) and the axle's lateral speed."""
-    for i in range(q.shape[0]):
-        c = math.cos(q[i, 2])
-        s = math.sin(q[i, 2])
+    centre along the heading) and the axle's lateral speed; h: the state's ``heading_vectors``."""
+    for i in range(h.shape[0]):
+        c = h[i, 0]
+        s = h[i, 1]
         v = c * qd[i, 0] + s * qd[i, 1]
         lateral[i] = -s * qd[i, 0] + c * qd[i, 1]
         for k in range(2):
@@ -354,8 +354,8 @@ def loop_views(buf, n, n_obstacles):
         raise ValueError("loop buffer of the wrong length")
     return LoopState(prev_yaw, q.reshape((n, 3)), qd.reshape((n, 3)), qc.reshape((n, 3)), qdc.reshape((n, 3)),
                      wheel_rate.reshape((n, 2)), pose.reshape((n, 7)), tilt, wheel_angle.reshape((n, 2)),
-                     heading.reshape((n, 2)), bheading.reshape((n, 2)), u.reshape((n, 2)), omega.reshape((n, 3)), alpha, alpha_used, pa, W.reshape((3, n)),
-                     integrand.reshape((3, n)), first, outside, left, status, touched.reshape((n, n + n_obstacles)),
+                     heading.reshape((n, 2)), bheading.reshape((n, 2)), u.reshape((n, 2)), omega.reshape((n, 3)),
+                     alpha, alpha_used, pa, W.reshape((3, n)), integrand.reshape((3, n)), first, outside, left, status, touched.reshape((n, n + n_obstacles)),
                      buf)
 
 
@@ -386,23 +386,26 @@ def finish_step(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd_buffer, 
     n = bq.shape[0]
     ls = loop_views(ls_buffer, n, mon.obstacles.shape[0])
     heading_vectors(bq, ls.bheading)  # (bq, bqd) is what the stages handed on: not necessarily q
+    pax, pay, _, _ = attraction_point(t, reference_of(law))
+    ls.pa[0] = pax
+    ls.pa[1] = pay
     finish_views(t, ctrl, xfrc, body_mass, body_inertia, scene, law, command_views(cmd_buffer, n), tau, bq,
-                 ls.bheading, bqd, real, pert, mon, ls)
+                 ls.bheading, bqd, ls.pa, real, pert, mon, ls)
 
 
 @njit(cache=True, inline="always")
-def finish_views(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd, tau, bq, bh, bqd, real, pert, mon, ls):
+def finish_views(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd, tau, bq, bh, bqd, pa_t, real, pert, mon,
+                 ls):
     """``finish_step`` on the :class:`Command` ``cmd`` and the :class:`LoopState` ``ls`` themselves; ``bh``:
-    the ``heading_vectors`` of ``bq``."""
+    the ``heading_vectors`` of ``bq``; ``pa_t``: p_a(t) (2,), as the caller already has it."""
     n = bq.shape[0]
     q, qd, u = ls.q, ls.qd, ls.u
     realize(real.kind, bh, bqd, tau, real.offset, real.veh, real.limit, real.yaw_priority, u)
     motor_envelope(u, ls.wheel_rate, real.limit, mon.no_load_speed)
-    pax, pay, _, _ = attraction_point(t, reference_of(law))
     df = reference_distance(t, spacing_of(law))[0]
     pa = ls.pa
-    pa[0] = pax
-    pa[1] = pay
+    pa[0] = pa_t[0]
+    pa[1] = pa_t[1]
     rv, ebar, lam, dt = mon.envelope, mon.ebar, mon.lambda_a, mon.dt
     status = ls.status
     status[4] = monitor(q, qd, u, ls.tilt, pa, rv, mon.obstacles, mon.obstacle_r, df - ebar, df + ebar, ls.outside,
@@ -449,8 +452,9 @@ def control_step_views(t, qpos, qvel, ctrl, xfrc, body_mass, body_inertia, scene
     observe_views(qpos, qvel, scene, ls)
     control_point_state(ls.q, ls.qd, real.offset, ls.qc, ls.qdc, ls.heading)
     clamped = control_kernel_views(t, ls.qc, ls.qdc, ls.alpha, law, work, cmd)
-    finish_views(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd, cmd.tau, ls.q, ls.heading, ls.qd, real,
-                 pert, mon, ls)
+    # the kernel has evaluated p_a(t) for this t (work.pa): the monitor takes it from there
+    finish_views(t, ctrl, xfrc, body_mass, body_inertia, scene, law, cmd, cmd.tau, ls.q, ls.heading, ls.qd, work.pa,
+                 real, pert, mon, ls)
     return clamped
 
 
@@ -468,7 +472,10 @@ class SampleLayout:
         ls = loop_views(np.arange(loop_size(n, n_obstacles), dtype=float), n, n_obstacles)
         self.loop_cols = np.concatenate([getattr(ls, f).ravel() for _, f in self.LOOP_FIELDS]).astype(np.int64)
         self.loop_shapes = {key: getattr(ls, f).shape for key, f in self.LOOP_FIELDS}
-        self.commands = command_views(np.arange(command_size(n), dtype=float), n)
+        commands = command_views(np.arange(command_size(n), dtype=float), n)
+        # each command field is one contiguous range of the buffer (``take``): its first column and shape
+        self.command_fields = {name: (int(getattr(commands, name).flat[0]), getattr(commands, name).shape)
+                               for name in commands._fields if name != "buffer"}
         self.width = 1 + self.loop_cols.size + 6 * n + command_size(n)
 
     def unpack(self, rec: np.ndarray, log: CommandLog) -> dict[str, np.ndarray]:
@@ -490,12 +497,8 @@ class SampleLayout:
             if name == "tau":
                 arr[:K] = applied
                 continue
-            cols = getattr(self.commands, "tau" if name == "tau_nominal" else name).astype(np.int64)
-            lo = int(cols.flat[0])
-            if np.array_equal(cols.ravel(), np.arange(lo, lo + cols.size)):  # a slice copies faster than a gather
-                arr[:K] = cmd[:, lo:lo + cols.size].reshape((K,) + cols.shape)
-            else:
-                arr[:K] = cmd[:, cols]
+            lo, shape = self.command_fields["tau" if name == "tau_nominal" else name]
+            arr[:K] = cmd[:, lo:lo + int(np.prod(shape))].reshape((K,) + shape)
         return out
 
 
@@ -511,7 +514,7 @@ def store_sample(rec, cursor, t, ls, loop_cols, cmd_buffer, tau, r, lw):
         row[1 + j] = buf[loop_cols[j]]
     n = ls.q.shape[0]
     k = 1 + m
-    slip(ls.q, ls.qd, ls.wheel_rate, r, lw, row[k:k + 2 * n].reshape((n, 2)), row[k + 2 * n:k + 3 * n])
+    slip(ls.heading, ls.qd, ls.wheel_rate, r, lw, row[k:k + 2 * n].reshape((n, 2)), row[k + 2 * n:k + 3 * n])
     k += 3 * n
     for i in range(n):
         for c in range(3):
