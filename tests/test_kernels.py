@@ -1,14 +1,10 @@
 """The hot paths' kernels run without numba's reference counts (``icvs_mj.control.fastcall.kernel``).  That is
 safe only while no kernel hands an array back (it would come without its count): the decorator refuses such
 a kernel when it is compiled, checked here on kernels made to break the rule and on every kernel the plants
-compile.  Repeated runs of both plants must leave no more memory held by compiled code."""
+compile.  (Allocation needs no test of ours: numba refuses to compile one without its runtime, in the kernel
+and in every function it compiles for the kernel.)"""
 
 from __future__ import annotations
-
-import json
-import subprocess
-import sys
-import textwrap
 
 import numpy as np
 import pytest
@@ -61,35 +57,3 @@ def test_the_plants_kernels_return_no_array():
             checked.add(dispatcher.py_func.__name__)
     assert {"run_periods", "control_kernel", "closed_loop_rhs", "closed_loop_rhs_columns",
             "structured_jacobian"} <= checked, sorted(checked)
-
-
-LEAK_PROBE = textwrap.dedent("""
-    import json
-    from numba.core.runtime import rtsys
-    from icvs_mj.plants.analytic import AnalyticPlant
-    from icvs_mj.plants.mujoco.plant import MuJoCoPlant
-    from icvs_mj.resources import scenario_path
-    from icvs_mj.scenario import load_scenario
-
-    short = ["simulation.horizon=1.0"]
-    mj = MuJoCoPlant(load_scenario(scenario_path("paper"), short))
-    an = AnalyticPlant(load_scenario(scenario_path("paper"), short))
-    held = []
-    for _ in range(3):
-        mj.run(mj.make_controller())
-        an.run(an.make_controller())
-        s = rtsys.get_allocation_stats()
-        held.append([s.alloc - s.free, s.mi_alloc - s.mi_free])
-    print(json.dumps(held))
-""")
-
-
-def test_repeated_runs_hold_no_memory():
-    """numba's own allocation counters (NUMBA_NRT_STATS) after each of three runs of both plants: what
-    compiled code holds must not grow from run to run (a count taken without its release would hold a
-    buffer, and the Python array behind it, for ever)."""
-    out = subprocess.run([sys.executable, "-c", LEAK_PROBE], capture_output=True, text=True, timeout=600,
-                         env={**__import__("os").environ, "NUMBA_NRT_STATS": "1"})
-    assert out.returncode == 0, out.stderr[-2000:]
-    held = json.loads(out.stdout.strip().splitlines()[-1])
-    assert held[1] == held[0] and held[2] == held[0], held

@@ -27,10 +27,11 @@ def kernel(func=None, **options):
     those counts guard nothing.  That is the rule for using this decorator: **no allocation** (numba refuses
     to compile one without its runtime) and **no array in what it returns** (an array handed back without
     its count would be freed under its new owner: the dispatcher refuses to add such a specialisation, with a
-    TypeError naming the function).  The functions that build a kernel's named views are inlined
-    (``inline="always"``), so the views are made inside it, without counts.  Calls in and out of
-    reference-counted code balance as before: each side counts what it holds (tests/test_kernels.py runs both
-    plants with numba's allocation counters on)."""
+    TypeError naming the function).  numba compiles a function a kernel calls under the kernel's flags,
+    unless the dispatcher already holds a specialisation for those argument types; the functions that build a
+    kernel's named views are inlined (``inline="always"``), so those views are made inside the kernel
+    whichever came first.  Calls in and out of reference-counted code balance: each side counts what it
+    holds."""
 
     def wrap(f):
         dispatcher = numba.njit(**{"cache": True, **options, "_nrt": False})(f)
