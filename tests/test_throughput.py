@@ -5,6 +5,7 @@ per-column Jacobian.  (The speed itself is measured by ``icvs-mj bench``, not te
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import itertools
 
@@ -189,6 +190,89 @@ def test_physics_model_keeps_a_visual_geom_that_carries_mass():
     body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.1, 0, 0], contype=0, conaffinity=0, mass=2.0)
     model = physics_model(spec)
     assert model.ngeom == spec.compile().ngeom and model.body("marker").mass[0] == pytest.approx(2.0)
+
+
+_D = mujoco.mjtDisableBit
+_PASSIVE = int(_D.mjDSBL_SPRING | _D.mjDSBL_DAMPER)
+IDLE = _PASSIVE | int(_D.mjDSBL_FRICTIONLOSS | _D.mjDSBL_LIMIT | _D.mjDSBL_EQUALITY | _D.mjDSBL_SENSOR)
+
+
+def _step_both(m, seconds: float, torques) -> set[str]:
+    """``m`` stepped as built and with its idle stages back on, wheel torques ``torques`` (one per actuator):
+    every step's state, accelerations and contacts the same bit for bit; returns the geoms that touched."""
+    busy = copy.copy(m)
+    busy.opt.disableflags &= ~IDLE
+    d, e = mujoco.MjData(m), mujoco.MjData(busy)
+    d.ctrl[:] = e.ctrl[:] = torques
+    seen = set()
+    for k in range(int(seconds / m.opt.timestep)):
+        mujoco.mj_step(m, d)
+        mujoco.mj_step(busy, e)
+        seen |= {m.geom(g).name for c in d.contact[:d.ncon] for g in (c.geom1, c.geom2)}
+        for name in ("qpos", "qvel", "qacc", "qfrc_constraint"):
+            np.testing.assert_array_equal(getattr(d, name), getattr(e, name), err_msg=f"{name} at step {k}")
+        assert d.ncon == e.ncon and d.nefc == e.nefc
+    return seen
+
+
+@pytest.mark.parametrize("case", ["head_on", "into_obstacle", "terrain_turning"])
+def test_idle_stages_change_no_step(case):
+    """The MuJoCo stages the scene gives nothing to do are off in the simulated model
+    (``scene.idle_stage_flags``: springs and dampers, dof friction, limits, equalities, sensors), and with
+    them back on every step is the same bit for bit: vehicles colliding head on, a tray hitting an obstacle,
+    a turn across a terrain patch of other friction."""
+    from icvs_mj.plants.mujoco.scene import physics_model
+
+    if case == "head_on":
+        spec, torques, hit = build_scene([[0.0, 0.0, 0.0], [2.0, 0.0, np.pi]]), [10.0] * 4, {"v0/hull", "v1/hull"}
+    elif case == "into_obstacle":
+        spec, torques, hit = build_scene([[0.0, 0.0, 0.0]], [((2.5, 0.3), 0.75)]), [10.0, 8.0], {"obstacle0"}
+    else:
+        spec = build_scene([[0.0, 0.0, 0.0]], terrain=[((1.0, 0.0), (1.0, 1.0), 0.2)])
+        torques, hit = [12.0, 4.0], {"terrain0", "floor"}
+    m = physics_model(spec)
+    assert m.opt.disableflags & IDLE == IDLE
+    assert hit <= _step_both(m, 2.5, torques)
+
+
+def test_idle_stages_change_no_paper_run(paper_scenario):
+    """The paper run (disturbance wrenches and the varied masses of Eq. 69 written every step) with the idle
+    stages on gives the same arrays bit for bit."""
+    s = with_horizon(paper_scenario, 1.0)
+    lean, busy = MuJoCoPlant(s), MuJoCoPlant(s)
+    busy.model.opt.disableflags &= ~IDLE
+    assert lean.model.opt.disableflags & IDLE == IDLE
+    _assert_same_arrays(lean.run(lean.make_controller()).arrays, busy.run(busy.make_controller()).arrays)
+
+
+@pytest.mark.parametrize("field, value, kept_on", [
+    ("jnt_stiffness", 1.0, _PASSIVE), ("dof_damping", 0.1, _PASSIVE), ("actuator_damping", 0.1, _PASSIVE),
+    ("body_gravcomp", 1.0, _PASSIVE), ("opt.density", 1.2, _PASSIVE), ("opt.viscosity", 1e-5, _PASSIVE),
+    ("dof_frictionloss", 0.1, int(_D.mjDSBL_FRICTIONLOSS)), ("jnt_limited", 1, int(_D.mjDSBL_LIMIT)),
+])
+def test_a_stage_with_work_stays_on(field, value, kept_on):
+    """Anything that gives an idle stage work keeps it on, and only it."""
+    from icvs_mj.plants.mujoco.scene import idle_stage_flags
+
+    m = compile_scene(build_scene([[0.0, 0.0, 0.0]]))
+    assert idle_stage_flags(m) == IDLE
+    if field.startswith("opt."):
+        setattr(m.opt, field[4:], value)
+    else:
+        getattr(m, field)[-1] = value
+    assert idle_stage_flags(m) == IDLE & ~kept_on
+
+
+def test_a_sensor_or_an_equality_keeps_its_stage_on():
+    from icvs_mj.plants.mujoco.scene import idle_stage_flags
+
+    spec = build_scene([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0]])
+    spec.add_sensor(type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_BODY, objname="v0/chassis")
+    assert idle_stage_flags(compile_scene(spec)) == IDLE & ~int(_D.mjDSBL_SENSOR)
+    spec = build_scene([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0]])
+    spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY, name1="v0/chassis",
+                      name2="v1/chassis")
+    assert idle_stage_flags(compile_scene(spec)) == IDLE & ~int(_D.mjDSBL_EQUALITY)
 
 
 def test_the_physics_replay_reproduces_the_run_and_only_with_its_own_inputs(paper_scenario):

@@ -381,8 +381,9 @@ def physics_model(spec: mujoco.MjSpec) -> mujoco.MjModel:
     MuJoCo places every geom at every step and the broadphase bounds them, about 7 % of a paper run, for
     geoms that never touch anything.  Every body's mass and inertia is explicit, so the dynamics cannot
     change; that is checked here (the bodies, joints, actuators and the collidable geoms of both models must
-    be equal), and the full model is returned where it does not hold.  ``spec`` itself is not touched: it
-    stays what ``icvs-mj scene`` exports."""
+    be equal), and the full model is returned where it does not hold.  Either way, the MuJoCo stages the
+    model gives nothing to compute are switched off (``idle_stage_flags``).  ``spec`` itself is not touched:
+    it stays what ``icvs-mj scene`` exports."""
     full = compile_scene(spec)
     lean_spec = spec.copy()
     for geom in list(lean_spec.geoms):
@@ -391,7 +392,7 @@ def physics_model(spec: mujoco.MjSpec) -> mujoco.MjModel:
     try:
         lean = compile_scene(lean_spec)
     except ValueError:  # e.g. a moving body whose only mass was a visual geom's
-        return full
+        return _without_idle_stages(full)
     keep = [g for g in range(full.ngeom) if full.geom_contype[g] or full.geom_conaffinity[g]]
     same = (lean.nq, lean.nv, lean.nu, lean.nbody, lean.ngeom) == (full.nq, full.nv, full.nu, full.nbody, len(keep))
     for name in _DYNAMICS_FIELDS:
@@ -399,7 +400,58 @@ def physics_model(spec: mujoco.MjSpec) -> mujoco.MjModel:
             break
         a, b = getattr(full, name), getattr(lean, name)
         same = np.array_equal(a[keep] if name.startswith("geom_") else a, b)
-    return lean if same else full
+    return _without_idle_stages(lean if same else full)
+
+
+_D = mujoco.mjtDisableBit
+#: (disable bits, what would give their stage work: model arrays that must be all zero, counts that must be
+#: 0, MuJoCo callbacks that must be unset).  A ``*part*`` array name means every numeric array of the model
+#: whose name holds that part, so a field a later MuJoCo adds is covered.  Springs and dampers both off skip
+#: mj_passive as a whole, so everything it computes is listed: joint, tendon, flex and actuator stiffness and
+#: damping, gravity compensation, the fluid forces, plugins and the passive callback.
+_IDLE_STAGES = (
+    (_D.mjDSBL_SPRING | _D.mjDSBL_DAMPER,
+     ("*stiffness*", "*damping*", "body_gravcomp", "opt.density", "opt.viscosity"), ("nplugin",), ("passive",)),
+    (_D.mjDSBL_FRICTIONLOSS, ("dof_frictionloss", "tendon_frictionloss"), (), ()),
+    (_D.mjDSBL_LIMIT, ("jnt_limited", "tendon_limited"), (), ()),
+    (_D.mjDSBL_EQUALITY, (), ("neq",), ()),
+    (_D.mjDSBL_SENSOR, (), ("nsensor", "nplugin"), ("sensor",)),
+)
+
+
+def _model_arrays(model: mujoco.MjModel, name: str) -> list[np.ndarray]:
+    """The arrays ``name`` means in ``_IDLE_STAGES`` (an ``opt.`` field, a model array, or a ``*part*`` glob
+    over the model's numeric arrays that leaves out addresses, counts and flags)."""
+    if name.startswith("opt."):
+        return [np.atleast_1d(getattr(model.opt, name[4:]))]
+    if not name.startswith("*"):
+        return [np.asarray(getattr(model, name))]
+    part = name.strip("*")
+    found = (getattr(model, n) for n in dir(model)
+             if part in n and not n.startswith(("n", "_", "flg_")) and not n.endswith("adr"))
+    return [a for a in found if isinstance(a, np.ndarray)]
+
+
+def idle_stage_flags(model: mujoco.MjModel) -> int:
+    """MuJoCo's disable bits of the stages that have nothing to compute in ``model`` (``_IDLE_STAGES``): no
+    spring, damper, gravity compensation or fluid; no dof friction; no joint or tendon limit; no equality;
+    no sensor.  Setting them changes no number of a step (the same forces, constraints and contacts, in the
+    same order: tests/test_throughput.py) and saves the stages' loops, about 3 % of a paper run's physics
+    (docs/performance.md).  Decided when the model is built: a callback set in MuJoCo afterwards is not
+    seen."""
+    flags = 0
+    for bits, arrays, counts, callbacks in _IDLE_STAGES:
+        if (all(getattr(model, c) == 0 for c in counts)
+                and all(getattr(mujoco, f"get_mjcb_{c}")() is None for c in callbacks)
+                and not any(np.any(a) for name in arrays for a in _model_arrays(model, name))):
+            flags |= int(bits)
+    return flags
+
+
+def _without_idle_stages(model: mujoco.MjModel) -> mujoco.MjModel:
+    """``model`` with its idle stages off (``idle_stage_flags``)."""
+    model.opt.disableflags |= idle_stage_flags(model)
+    return model
 
 
 def write_scene_xml(spec: mujoco.MjSpec, path) -> Path:
