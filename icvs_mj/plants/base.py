@@ -66,12 +66,14 @@ class CommandLog:
     FIELDS1 = ("beta", "psi_a", "xi", "d_adj")
 
     def __init__(self, k: int, n: int, filtered: bool = False):
-        self.arrays = {f: np.zeros((k, n, 3)) for f in self.FIELDS3}
-        self.arrays.update({f: np.zeros((k, n)) for f in self.FIELDS1})
-        self.arrays["f"] = np.zeros((k, n, 2))
+        trailing = {"f": (2,), **{f: () for f in self.FIELDS1}}
+        self.arrays = {f: np.zeros((k, n) + trailing.get(f, (3,))) for f in self.field_names(filtered)}
         self.filtered = filtered
-        if filtered:
-            self.arrays["tau_nominal"] = np.zeros((k, n, 3))
+
+    @classmethod
+    def field_names(cls, filtered: bool = False) -> tuple[str, ...]:
+        """The log's arrays, in its order."""
+        return cls.FIELDS3 + cls.FIELDS1 + ("f",) + (("tau_nominal",) if filtered else ())
 
     def store(self, k: int, cmd: Command, tau: np.ndarray | None = None) -> None:
         """Sample k of ``cmd``; ``tau`` is the applied τ (default: the command's)."""

@@ -478,8 +478,10 @@ class SampleLayout:
                                for name in commands._fields if name != "buffer"}
         self.width = 1 + self.loop_cols.size + 6 * n + command_size(n)
 
-    def unpack(self, rec: np.ndarray, log: CommandLog) -> dict[str, np.ndarray]:
-        """The per-key arrays of the rows ``rec`` (K, width), and the command log's arrays filled from them."""
+    def unpack(self, rec: np.ndarray, filtered: bool) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """The per-key arrays of the rows ``rec`` (K, width), and the command arrays of ``CommandLog``'s fields
+        (with ``tau_nominal`` where the run is ``filtered``): views of ``rec``, as the loop's own fields are,
+        where a copy into the log's arrays would cost a run a few milliseconds for nothing."""
         n, K = self.n, rec.shape[0]
         out = {"t": rec[:, 0].copy()}
         k = 1
@@ -491,15 +493,15 @@ class SampleLayout:
         out["W_beta_cum"], out["W_beta_ctrl_cum"], out["W_d_cum"] = W[:, 0], W[:, 1], W[:, 2]
         out["wheel_slip"] = rec[:, k:k + 2 * n].reshape(K, n, 2)
         out["lateral_slip"] = rec[:, k + 2 * n:k + 3 * n]
-        applied = rec[:, k + 3 * n:k + 6 * n].reshape(K, n, 3)
         cmd = rec[:, k + 6 * n:]
-        for name, arr in log.arrays.items():
-            if name == "tau":
-                arr[:K] = applied
+        commands = {}
+        for name in CommandLog.field_names(filtered):
+            if name == "tau":  # the applied τ
+                commands[name] = rec[:, k + 3 * n:k + 6 * n].reshape(K, n, 3)
                 continue
             lo, shape = self.command_fields["tau" if name == "tau_nominal" else name]
-            arr[:K] = cmd[:, lo:lo + int(np.prod(shape))].reshape((K,) + shape)
-        return out
+            commands[name] = cmd[:, lo:lo + int(np.prod(shape))].reshape((K,) + shape)
+        return out, commands
 
 
 @kernel
@@ -745,7 +747,6 @@ class MuJoCoPlant:
                    mon, ls.buffer)
             return clamped
 
-        log = CommandLog(K, n, filtered=not filt.passthrough)
         layout = SampleLayout(n, nob)
         rec = np.zeros((K, layout.width))  # one row per output sample (``store_sample``)
         cursor = np.zeros(1, dtype=np.int64)  # the next row
@@ -866,10 +867,10 @@ class MuJoCoPlant:
         m.body_mass[:] = mass0
         m.body_inertia[:] = inertia0
         K = int(cursor[0])
-        out = layout.unpack(rec[:K], log)
+        out, commands = layout.unpack(rec[:K], filtered=not filt.passthrough)
         if moving:
             out["obstacles"] = obstacles_rec[:K]
-        arrays = assemble(s, controller, out.pop("t"), out.pop("q"), out.pop("qd"), out.pop("alpha"), log.truncate(K),
+        arrays = assemble(s, controller, out.pop("t"), out.pop("q"), out.pop("qd"), out.pop("alpha"), commands,
                           u=out.pop("u"), extra=out)
         stage_arrays, stage_events = pipeline.outputs()
         arrays.update(stage_arrays)
