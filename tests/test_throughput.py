@@ -256,6 +256,8 @@ def test_a_stage_with_work_stays_on(field, value, kept_on):
 
     m = compile_scene(build_scene([[0.0, 0.0, 0.0]]))
     assert idle_stage_flags(m) == IDLE
+    if not field.startswith("opt.") and not hasattr(m, field):
+        pytest.skip(f"this MuJoCo has no {field}")
     if field.startswith("opt."):
         setattr(m.opt, field[4:], value)
     else:
