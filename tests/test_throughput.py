@@ -247,6 +247,7 @@ def test_idle_stages_change_no_paper_run(paper_scenario):
 
 @pytest.mark.parametrize("field, value, kept_on", [
     ("jnt_stiffness", 1.0, _PASSIVE), ("dof_damping", 0.1, _PASSIVE), ("actuator_damping", 0.1, _PASSIVE),
+    ("dof_dampingpoly", 0.1, _PASSIVE), ("jnt_stiffnesspoly", 0.1, _PASSIVE),
     ("body_gravcomp", 1.0, _PASSIVE), ("opt.density", 1.2, _PASSIVE), ("opt.viscosity", 1e-5, _PASSIVE),
     ("dof_frictionloss", 0.1, int(_D.mjDSBL_FRICTIONLOSS)), ("jnt_limited", 1, int(_D.mjDSBL_LIMIT)),
 ])
@@ -263,6 +264,24 @@ def test_a_stage_with_work_stays_on(field, value, kept_on):
     else:
         getattr(m, field)[-1] = value
     assert idle_stage_flags(m) == IDLE & ~kept_on
+
+
+def test_adhesion_or_an_euler_integrated_armature_keeps_the_passive_stage_on():
+    """Two things the passive stage does besides springs and dampers: adhesion forces, and (through the damper
+    bit) the Euler integrator's implicit treatment of a joint with an actuator's armature.  With either the
+    bits stay off, and the steps are then those of MuJoCo's defaults."""
+    from icvs_mj.plants.mujoco.scene import idle_stage_flags, physics_model
+
+    spec = build_scene([[0.0, 0.0, 0.0]])
+    spec.geom("v0/hull").adhesion = 50.0
+    assert idle_stage_flags(compile_scene(spec)) == IDLE & ~_PASSIVE
+    spec = build_scene([[0.0, 0.0, 0.0]], integrator="euler")
+    assert idle_stage_flags(compile_scene(spec)) == IDLE  # no armature: Euler alone is no reason
+    for act in spec.actuators:
+        act.armature = 0.01
+    m = physics_model(spec)
+    assert np.any(m.jnt_actuatorid >= 0) and m.opt.disableflags & IDLE == IDLE & ~_PASSIVE
+    _step_both(m, 0.5, [10.0, 8.0])
 
 
 def test_a_sensor_or_an_equality_keeps_its_stage_on():

@@ -404,18 +404,30 @@ def physics_model(spec: mujoco.MjSpec) -> mujoco.MjModel:
 
 
 _D = mujoco.mjtDisableBit
-#: (disable bits, what would give their stage work: model arrays that must be all zero, counts that must be
-#: 0, MuJoCo callbacks that must be unset).  A ``*part*`` array name means every numeric array of the model
-#: whose name holds that part, so a field a later MuJoCo adds is covered.  Springs and dampers both off skip
-#: mj_passive as a whole, so everything it computes is listed: joint, tendon, flex and actuator stiffness and
-#: damping, gravity compensation, the fluid forces, plugins and the passive callback.
+
+
+def _euler_on_actuated_joints(model: mujoco.MjModel) -> bool:
+    """Whether MuJoCo's Euler integrator treats some joint implicitly: it does for a joint an actuator's
+    armature acts on (``jnt_actuatorid``), unless the damper stage is off (``mj_EulerSkip``)."""
+    actuated = getattr(model, "jnt_actuatorid", np.full(0, -1))
+    return model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER and bool(np.any(actuated >= 0))
+
+
+#: (disable bits, what would give their stage work: model arrays that must be all zero, counts and flags
+#: that must be 0, MuJoCo callbacks that must be unset, a test of anything else).  A ``*part*`` array name
+#: means every numeric array of the model whose name holds that part, so a field a later MuJoCo adds is
+#: covered.  Springs and dampers both off skip mj_passive as a whole, so everything it computes is listed:
+#: joint, tendon, flex and actuator stiffness and damping, gravity compensation, the fluid forces, adhesion,
+#: flexes (their passive contacts are resolved there), plugins and the passive callback; and the damper bit
+#: also decides which joints the Euler integrator treats implicitly.
 _IDLE_STAGES = (
     (_D.mjDSBL_SPRING | _D.mjDSBL_DAMPER,
-     ("*stiffness*", "*damping*", "body_gravcomp", "opt.density", "opt.viscosity"), ("nplugin",), ("passive",)),
-    (_D.mjDSBL_FRICTIONLOSS, ("dof_frictionloss", "tendon_frictionloss"), (), ()),
-    (_D.mjDSBL_LIMIT, ("jnt_limited", "tendon_limited"), (), ()),
-    (_D.mjDSBL_EQUALITY, (), ("neq",), ()),
-    (_D.mjDSBL_SENSOR, (), ("nsensor", "nplugin"), ("sensor",)),
+     ("*stiffness*", "*damping*", "body_gravcomp", "opt.density", "opt.viscosity"),
+     ("nplugin", "nflex", "flg_adhesion"), ("passive",), _euler_on_actuated_joints),
+    (_D.mjDSBL_FRICTIONLOSS, ("dof_frictionloss", "tendon_frictionloss"), (), (), None),
+    (_D.mjDSBL_LIMIT, ("jnt_limited", "tendon_limited"), (), (), None),
+    (_D.mjDSBL_EQUALITY, (), ("neq",), (), None),
+    (_D.mjDSBL_SENSOR, (), ("nsensor", "nplugin"), ("sensor",), None),
 )
 
 
@@ -434,16 +446,18 @@ def _model_arrays(model: mujoco.MjModel, name: str) -> list[np.ndarray]:
 
 def idle_stage_flags(model: mujoco.MjModel) -> int:
     """MuJoCo's disable bits of the stages that have nothing to compute in ``model`` (``_IDLE_STAGES``): no
-    spring, damper, gravity compensation or fluid; no dof friction; no joint or tendon limit; no equality;
-    no sensor.  Setting them changes no number of a step (the same forces, constraints and contacts, in the
-    same order: tests/test_throughput.py) and saves the stages' loops, about 3 % of a paper run's physics
+    spring, damper, gravity compensation, fluid, adhesion or flex (nor an Euler-integrated actuator
+    armature); no dof friction; no joint or tendon limit; no equality; no sensor.  Setting them changes no
+    number of a step (the same forces, constraints and contacts, in the same order:
+    tests/test_throughput.py) and saves the stages' loops, about 3 % of a paper run's physics
     (docs/performance.md).  Decided when the model is built: a callback set in MuJoCo afterwards is not
     seen."""
     flags = 0
-    for bits, arrays, counts, callbacks in _IDLE_STAGES:
+    for bits, arrays, counts, callbacks, busy in _IDLE_STAGES:
         if (all(getattr(model, c) == 0 for c in counts)
                 and all(getattr(mujoco, f"get_mjcb_{c}")() is None for c in callbacks)
-                and not any(np.any(a) for name in arrays for a in _model_arrays(model, name))):
+                and not any(np.any(a) for name in arrays for a in _model_arrays(model, name))
+                and not (busy and busy(model))):
             flags |= int(bits)
     return flags
 
