@@ -24,7 +24,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from icvs_mj.cli import main
@@ -276,14 +276,26 @@ def mutated_paper(draw):
     return tree
 
 
+def _absurd_reference() -> dict:
+    """paper.toml with its last reference point at y = -3.75e16 m (a case hypothesis found)."""
+    tree = tomllib.loads(PAPER_TEXT)
+    tree["reference"]["points"][-1][1] = -3.7504668001597736e16
+    return tree
+
+
 @settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                  HealthCheck.too_slow])
 @given(tree=mutated_paper())
+@example(tree=_absurd_reference())
 def test_mutated_scenario_files_run_or_fail_cleanly(tree, tmp_path_factory, capsys):
     folder = tmp_path_factory.mktemp("mut")
     path = folder / "mutated.toml"
     path.write_text(to_toml(tree))
-    rc, _, err = cli(["run", path, "--set", "simulation.horizon=0.05", *QUIET, "--out", folder / "out"], capsys)
+    # a budget: a mutation can leave a valid but absurd scenario (a reference point at -3.75e16 m made the
+    # analytic plant's stiff solver crawl, 0.2 ms simulated in 5 s), which is the user's to bound, not a hang
+    # of this test; a budget stop is a clean end (exit 0, completed false, a "budget" event)
+    rc, _, err = cli(["run", path, "--set", "simulation.horizon=0.05", "--set", "simulation.wall_time_limit=3",
+                      *QUIET, "--out", folder / "out"], capsys)
     assert rc in (0, 2), err
     assert "Traceback" not in err
     if rc == 2:
